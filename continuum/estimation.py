@@ -1,0 +1,164 @@
+"""Extended Kalman Filter on the three tendon lengths (eq. 8-13, 22), on filterpy.
+
+State x = q = (l1, l2, l3) (eq. 10), input u = dq/dt (eq. 11), transition
+x_{k+1} = x_k + dt u_k (eq. 12, so A = I, eq. 16), measurement y = p(q, xi=1)
+(eq. 13) with C = J(q, 1) (eq. 17). Each tick predicts with the input, then
+updates with the measurement linearised at the *predicted* state, as eq. (22)
+is written. filterpy's ``predict_update`` linearises before the prediction, so
+it is not used.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Optional
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from . import kinematics
+
+__all__ = ["TendonEKF", "as_covariance"]
+
+
+def as_covariance(value, name: str) -> np.ndarray:
+    """A scalar (times I) or a 3x3 array -> a symmetric positive definite 3x3.
+
+    Raises ValueError naming ``name`` for a wrong shape, a non-finite entry,
+    an asymmetric or a not positive definite matrix.
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(3)
+    if arr.shape != (3, 3):
+        raise ValueError(f"{name} must be a scalar or a 3x3 matrix; got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite; got {arr.tolist()}")
+    if not np.allclose(arr, arr.T, rtol=1e-9, atol=0.0):
+        raise ValueError(f"{name} must be symmetric; got {arr.tolist()}")
+    try:
+        np.linalg.cholesky(arr)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"{name} must be positive definite; got {arr.tolist()}") from None
+    return arr
+
+
+class TendonEKF:
+    """The pose estimator of section III.B.
+
+    Parameters
+    ----------
+    x0 : initial estimate of the tendon lengths, m.
+    P0, Q, R : covariances (scalar times I, or 3x3), m^2. R is the filter's
+        belief about the tracker and is independent of the simulated noise.
+    dt : tick, s.
+    d : tendon offset, m.
+    nis_window : number of recent ticks the windowed NIS averages over.
+    """
+
+    def __init__(self, x0, P0, Q, R, dt: float, d: float = 0.0134, nis_window: int = 40):
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (3,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 must be 3 finite tendon lengths; got {x0}")
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds; got {dt}")
+        self.dt = float(dt)
+        self.d = float(d)
+        ekf = ExtendedKalmanFilter(dim_x=3, dim_z=3, dim_u=3)
+        ekf.x = x0.reshape(3, 1).copy()
+        ekf.P = as_covariance(P0, "P0").copy()
+        ekf.Q = as_covariance(Q, "Q").copy()
+        ekf.R = as_covariance(R, "R").copy()
+        ekf.F = np.eye(3)
+        ekf.B = self.dt * np.eye(3)
+        self._ekf = ekf
+        self.innovation: Optional[np.ndarray] = None
+        """Last innovation y - p(x_pred, 1), m (None before the first update or on dropout)."""
+        self.nis: Optional[float] = None
+        """Last normalised innovation squared y^T S^-1 y (None on dropout)."""
+        self._nis_recent = deque(maxlen=int(nis_window))
+        self.rejected_updates = 0
+        """Updates skipped because they would have made the state non-finite."""
+
+    # ---- parameters, changed live by the app ---------------------------------
+    @property
+    def Q(self) -> np.ndarray:
+        return self._ekf.Q.copy()
+
+    @Q.setter
+    def Q(self, value) -> None:
+        self._ekf.Q = as_covariance(value, "Q").copy()
+
+    @property
+    def R(self) -> np.ndarray:
+        return self._ekf.R.copy()
+
+    @R.setter
+    def R(self, value) -> None:
+        self._ekf.R = as_covariance(value, "R").copy()
+
+    # ---- state ---------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """The estimate of the tendon lengths, (3,), m."""
+        return self._ekf.x[:, 0].copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """The estimate's covariance, (3, 3), m^2."""
+        return self._ekf.P.copy()
+
+    def point(self, xi=1.0) -> np.ndarray:
+        """Eq. (28): the estimated backbone point p(x_hat, xi)."""
+        return kinematics.position(self._ekf.x[:, 0], xi, self.d)
+
+    def point_covariance(self, xi=1.0) -> np.ndarray:
+        """First-order covariance of the estimated point: J P J^T, m^2."""
+        J = kinematics.jacobian(self._ekf.x[:, 0], xi, self.d)
+        return J @ self._ekf.P @ np.swapaxes(J, -1, -2)
+
+    def windowed_nis(self) -> Optional[float]:
+        """Mean NIS over the last ``nis_window`` updates (None before any)."""
+        if not self._nis_recent:
+            return None
+        return float(sum(self._nis_recent) / len(self._nis_recent))
+
+    # ---- one tick ------------------------------------------------------------
+    def step(self, u, z=None) -> None:
+        """Predict with the applied tendon speeds ``u`` (3,), then, if a tip
+        measurement ``z`` (3,) is given, update with it linearised at the
+        predicted state. A tick with ``z=None`` (dropout) only predicts."""
+        u = np.asarray(u, dtype=float).reshape(3, 1)
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"u must be finite tendon speeds; got {u.ravel()}")
+        ekf = self._ekf
+        ekf.predict(u)
+        if z is None:
+            self.innovation = None
+            self.nis = None
+            return
+        z = np.asarray(z, dtype=float).reshape(3, 1)
+        if not np.all(np.isfinite(z)):
+            raise ValueError(f"z must be a finite tip position; got {z.ravel()}")
+        x_prior, P_prior = ekf.x.copy(), ekf.P.copy()
+        ekf.update(z, self._hjacobian, self._hx)
+        if not (np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))):
+            # never let a NaN into the state: keep the prediction instead
+            ekf.x, ekf.P = x_prior, P_prior
+            self.rejected_updates += 1
+            self.innovation = None
+            self.nis = None
+            return
+        # Joseph form keeps P symmetric; symmetrise against round-off anyway
+        ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        innovation = ekf.y[:, 0].copy()
+        self.innovation = innovation
+        self.nis = float(innovation @ np.linalg.solve(ekf.S, innovation))
+        self._nis_recent.append(self.nis)
+
+    def _hx(self, x):
+        return kinematics.position(x[:, 0], 1.0, self.d).reshape(3, 1)
+
+    def _hjacobian(self, x):
+        return kinematics.jacobian(x[:, 0], 1.0, self.d)

@@ -1,0 +1,152 @@
+"""Frozen parameter records: the validated form of a scenario.
+
+Everything numeric in a run is decided by one :class:`Scenario`. Records are
+immutable; change one with :func:`dataclasses.replace`. Validation with
+messages that name the file and key lives in :mod:`continuum.scenarios`; the
+records here only hold values (arrays are stored as tuples so that the records
+stay hashable and cannot be mutated behind the simulation's back).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+from typing import Optional, Tuple, Union
+
+Vec3 = Tuple[float, float, float]
+Mat3 = Tuple[Vec3, Vec3, Vec3]
+#: A covariance given as a scalar (times I) or as a 3x3 matrix.
+Cov = Union[float, Mat3]
+
+PLANNERS = ("safe", "paper", "none")
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """The single-segment tendon-driven arm and its physical limits."""
+
+    d: float = 0.0134
+    """Tendon offset from the backbone (Table I), m."""
+    radius: float = 0.012
+    """Body radius used for clearance and collision, m."""
+    q0: Vec3 = (0.1, 0.1, 0.1)
+    """True initial tendon lengths, m (straight, 100 mm segment)."""
+    q_min: float = 0.08
+    """Shortest tendon length the mechanism allows, m."""
+    q_max: float = 0.12
+    """Longest tendon length the mechanism allows, m."""
+    speed_max: float = 0.02
+    """Largest tendon speed a motor can give, m/s."""
+    process_sigma: float = 0.0
+    """Std of the truth's zero-mean tendon-length noise per tick, m."""
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """The EKF on the three tendon lengths (eq. 22)."""
+
+    Q: Cov = 1e-10
+    """Process noise covariance per tick (Table I), m^2."""
+    R: Cov = 1e-8
+    """Measurement noise covariance, m^2. Default sigma^2 of the simulated
+    tracker; Table I's 2.5e-7 is kept in the ``paper`` preset."""
+    P0: Cov = 1e-4
+    """Initial covariance, m^2."""
+    x0: Union[str, Vec3] = "random"
+    """``"random"``: drawn from N(q0, P0); or explicit initial lengths, m."""
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """The simulated tip-position tracker."""
+
+    sigma: float = 1e-4
+    """Std of the Gaussian noise on each tip coordinate (section IV), m."""
+    dropout: float = 0.0
+    """Probability that a tick has no measurement."""
+
+
+@dataclass(frozen=True)
+class FieldParams:
+    """Potential-field gains (Table I) and the points subjected to potential."""
+
+    c: float = 2.0
+    """Attractive gain of eq. (24)/(26), 1/s."""
+    eta: float = 2e-9
+    """Repulsive gain of eq. (25)/(27)."""
+    rho0: float = 0.065
+    """Influence distance of eq. (25), m."""
+    psp: Tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0)
+    """Backbone parameters xi of the PSPs (section IV: tip to near the base)."""
+
+
+@dataclass(frozen=True)
+class CircleTarget:
+    """A target moving on a horizontal circle (Fig. 6)."""
+
+    center: Vec3 = (0.0, 0.0, 0.095)
+    radius: float = 0.015
+    period: float = 10.0
+    """Seconds per revolution; positive is counter-clockwise seen from +z."""
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """Where the tip is sent: a fixed point, a circle, or (both None) the
+    initial true tip position."""
+
+    position: Optional[Vec3] = None
+    circle: Optional[CircleTarget] = None
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A spherical obstacle: static, at constant velocity, or on waypoints."""
+
+    radius: float = 0.005
+    position: Vec3 = (0.05, 0.0, 0.09)
+    """Position at t = 0, m (ignored when waypoints are given)."""
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    """Constant velocity, m/s."""
+    waypoints: Optional[Tuple[Tuple[float, float, float, float], ...]] = None
+    """Rows (t, x, y, z): piecewise-linear motion, held at the ends."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One run: everything the simulation needs, validated."""
+
+    name: str = "custom"
+    description: str = ""
+    duration: float = 20.0
+    dt: float = 0.025
+    seed: int = 0
+    planner: str = "safe"
+    robot: RobotParams = dc_field(default_factory=RobotParams)
+    estimator: EstimatorParams = dc_field(default_factory=EstimatorParams)
+    sensor: SensorParams = dc_field(default_factory=SensorParams)
+    field: FieldParams = dc_field(default_factory=FieldParams)
+    target: Optional[TargetSpec] = None
+    """None: hold the initial true tip position."""
+    obstacles: Tuple[ObstacleSpec, ...] = ()
+    safety: "SafetyParams" = dc_field(default_factory=lambda: SafetyParams())
+    """Settings of the ``safe`` planner's additions (ignored by the others)."""
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """What the ``safe`` planner adds to the paper's field (see README).
+
+    Owned by :mod:`continuum.planning`; ignored by ``paper`` and ``none``."""
+
+    alpha: float = 4.0
+    """Class-K gain of the barrier constraint dh/dt >= -alpha h, 1/s."""
+    margin: float = 0.0015
+    """Extra clearance kept beyond the two radii, m."""
+    activation: float = 0.04
+    """Body points with clearance under this are constrained, m."""
+    damping: float = 0.01
+    """Damped-least-squares lambda for the Jacobian inverses."""
+    sigma_gate: float = 0.002
+    """The estimate counts as converged once the tip position std from P is
+    below this (and the windowed NIS is plausible), m."""

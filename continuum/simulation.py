@@ -1,0 +1,444 @@
+"""The closed loop of Fig. 4: truth plant, tip tracker, EKF, planner, obstacles.
+
+One :meth:`Simulation.step` advances one tick; the headless runner and the
+browser app both call it. Within tick k (time t_k = k dt):
+
+1. the tracker measures the true tip p(q_k, 1) with Gaussian noise (or drops out);
+2. the EKF predicts with the speeds applied in the previous tick and updates
+   with that measurement (eq. 22);
+3. the planner computes u_k from the estimate only (eq. 28-29);
+4. the motors apply u_k, saturated at the robot's speed limit, and the truth
+   moves: q_{k+1} = q_k + dt u_k (+ optional tendon-length noise, eq. 12),
+   stopped at the mechanism's length limits.
+
+Metrics of tick k (clearance, collision, errors) are taken on the truth at t_k.
+The planner never reads the truth. Given a seed, a run is deterministic.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import List, Optional
+
+import numpy as np
+
+from . import geometry, kinematics
+from .estimation import TendonEKF, as_covariance
+from .params import ObstacleSpec, Scenario, TargetSpec
+from .planning import ObstacleState, Planner, PlanResult
+
+__all__ = ["Simulation", "Tick", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
+
+#: How an obstacle moves in a running simulation.
+OBSTACLE_MOTIONS = ("scripted", "velocity", "dragged")
+
+# Obstacle velocity estimate: exponential smoothing of finite differences of
+# the tracked positions, capped so a teleport (a drag jump) is not read as a
+# bullet.
+_OBSTACLE_VELOCITY_SMOOTHING = 0.3
+_OBSTACLE_SPEED_CAP = 0.1  # m/s
+
+
+@dataclass(frozen=True)
+class Tick:
+    """Everything one tick produced. Arrays are fresh copies."""
+
+    k: int
+    t: float
+    q_true: np.ndarray
+    """True tendon lengths at t, (3,)."""
+    q_est: np.ndarray
+    """EKF estimate after this tick's update, (3,)."""
+    P: np.ndarray
+    """Estimate covariance, (3, 3)."""
+    tip_true: np.ndarray
+    tip_est: np.ndarray
+    tip_meas: Optional[np.ndarray]
+    """The noisy tracker reading (None on dropout)."""
+    innovation: Optional[np.ndarray]
+    nis: Optional[float]
+    nees: float
+    """(q_est - q_true)^T P^-1 (q_est - q_true)."""
+    u: np.ndarray
+    """Tendon speeds applied this tick (after motor saturation), (3,)."""
+    u_planned: np.ndarray
+    """What the planner asked for, (3,)."""
+    plan: PlanResult
+    target: Optional[np.ndarray]
+    target_velocity: Optional[np.ndarray]
+    obstacle_positions: np.ndarray
+    """(M, 3)."""
+    obstacle_radii: np.ndarray
+    """(M,)."""
+    clearance_true: Optional[float]
+    """Smallest surface-to-surface distance between the true body and any
+    obstacle over the continuous backbone, m (None without obstacles)."""
+    clearance_xi: Optional[float]
+    """Where on the true backbone that distance is reached."""
+    collision: bool
+    converged: bool
+    """Whether the estimate passed the convergence gate this tick."""
+    tip_sigma: float
+    """Std of the estimated tip from P (sqrt of the largest eigenvalue of J P J^T), m."""
+    windowed_nis: Optional[float]
+    observability_cond: float
+    saturated: bool
+    """The motors clipped the planned speeds."""
+    nonfinite: bool
+    """Something non-finite was caught (and replaced) this tick."""
+
+
+def target_at(spec: Optional[TargetSpec], t: float, default: np.ndarray):
+    """The target position and velocity at time t: fixed, on a circle
+    p_d(t) = c + r (cos wt, sin wt, 0), or ``default`` when no target is set."""
+    if spec is None or (spec.position is None and spec.circle is None):
+        return np.array(default, dtype=float), np.zeros(3)
+    if spec.circle is not None:
+        c = spec.circle
+        w = 2.0 * math.pi / c.period
+        ct, st = math.cos(w * t), math.sin(w * t)
+        pos = np.array(c.center, dtype=float) + c.radius * np.array([ct, st, 0.0])
+        vel = c.radius * w * np.array([-st, ct, 0.0])
+        return pos, vel
+    return np.array(spec.position, dtype=float), np.zeros(3)
+
+
+def obstacle_position_at(spec: ObstacleSpec, t: float) -> np.ndarray:
+    """Scripted motion: piecewise-linear through waypoints (held at the ends),
+    else position + velocity * t."""
+    if spec.waypoints:
+        wp = np.asarray(spec.waypoints, dtype=float)
+        return np.array([np.interp(t, wp[:, 0], wp[:, i]) for i in (1, 2, 3)])
+    return np.asarray(spec.position, dtype=float) + np.asarray(spec.velocity, dtype=float) * t
+
+
+class _ObstacleTrack:
+    """A running obstacle: its spec, how it moves now, and the planner's view."""
+
+    def __init__(self, spec: ObstacleSpec, t: float):
+        self.spec = spec
+        self.motion = "scripted"
+        self.held = obstacle_position_at(spec, t)
+        self.anchor_t = t
+        self.velocity = np.asarray(spec.velocity, dtype=float).copy()
+        self.position = self.held.copy()
+        self.prev_position: Optional[np.ndarray] = None
+        self.velocity_est = np.zeros(3)
+
+    def advance(self, t: float, dt: float) -> None:
+        if self.motion == "scripted":
+            p = obstacle_position_at(self.spec, t)
+        elif self.motion == "velocity":
+            p = self.held + self.velocity * (t - self.anchor_t)
+        else:
+            p = self.held
+        if self.prev_position is not None:
+            raw = (p - self.prev_position) / dt
+            speed = float(np.linalg.norm(raw))
+            if speed > _OBSTACLE_SPEED_CAP:
+                raw *= _OBSTACLE_SPEED_CAP / speed
+            a = _OBSTACLE_VELOCITY_SMOOTHING
+            self.velocity_est = (1.0 - a) * self.velocity_est + a * raw
+        self.prev_position = p.copy()
+        self.position = p
+
+    def state(self) -> ObstacleState:
+        return ObstacleState(position=self.position.copy(), velocity=self.velocity_est.copy(), radius=float(self.spec.radius))
+
+
+def _require_vec3(value, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be 3 finite numbers (m); got {value!r}")
+    return arr
+
+
+class Simulation:
+    """The closed loop. Construct from a validated :class:`Scenario`.
+
+    Live changes (the app's sliders and drags) go through the ``set_*``
+    methods between ticks; each validates its input and raises ValueError
+    naming what is wrong, leaving the simulation unchanged.
+    """
+
+    def __init__(self, scenario: Scenario, seed: Optional[int] = None):
+        self._scenario = scenario
+        self.reset(seed)
+
+    # ---- set-up --------------------------------------------------------------
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario with every live change applied so far."""
+        return self._scenario
+
+    @property
+    def t(self) -> float:
+        return self.k * self._scenario.dt
+
+    @property
+    def planner_mode(self) -> str:
+        return self._scenario.planner
+
+    def reset(self, seed: Optional[int] = None, scenario: Optional[Scenario] = None) -> None:
+        """Restart at t = 0 (with a new initial estimate if x0 is random).
+
+        ``seed`` None keeps the scenario's seed; a new ``scenario`` replaces
+        the current one.
+        """
+        if scenario is not None:
+            self._scenario = scenario
+        sc = self._scenario
+        self.seed = sc.seed if seed is None else int(seed)
+        ss = np.random.SeedSequence(self.seed)
+        init_ss, sensor_ss, dropout_ss, process_ss = ss.spawn(4)
+        self._rng_sensor = np.random.default_rng(sensor_ss)
+        self._rng_dropout = np.random.default_rng(dropout_ss)
+        self._rng_process = np.random.default_rng(process_ss)
+        robot = sc.robot
+        self.k = 0
+        self.q_true = np.array(robot.q0, dtype=float)
+        P0 = as_covariance(sc.estimator.P0, "P0")
+        if isinstance(sc.estimator.x0, str):
+            x0 = np.random.default_rng(init_ss).multivariate_normal(self.q_true, P0)
+        else:
+            x0 = np.array(sc.estimator.x0, dtype=float)
+        self.ekf = TendonEKF(x0, P0, sc.estimator.Q, sc.estimator.R, sc.dt, robot.d)
+        self.planner = Planner(robot, sc.field, sc.safety)
+        self._tip0 = kinematics.position(self.q_true, 1.0, robot.d)
+        self._target_override: Optional[np.ndarray] = None
+        self.obstacles: List[_ObstacleTrack] = [_ObstacleTrack(o, 0.0) for o in sc.obstacles]
+        self._u_prev = np.zeros(3)
+
+    # ---- live changes ----------------------------------------------------------
+    def _replace(self, **changes) -> None:
+        self._scenario = dataclasses.replace(self._scenario, **changes)
+
+    def set_planner(self, mode: str) -> None:
+        if mode not in ("safe", "paper", "none"):
+            raise ValueError(f"planner must be one of 'safe', 'paper', 'none'; got {mode!r}")
+        self._replace(planner=mode)
+
+    def set_field(self, **changes) -> None:
+        """Change c, eta, rho0 or psp (e.g. ``set_field(eta=1e-8)``)."""
+        for key, value in changes.items():
+            if key == "psp":
+                arr = np.asarray(value, dtype=float)
+                if arr.ndim != 1 or arr.size == 0 or not np.all((arr > 0) & (arr <= 1)):
+                    raise ValueError(f"psp must be a non-empty list of xi in (0, 1]; got {value!r}")
+                changes[key] = tuple(float(x) for x in arr)
+            elif key in ("c", "eta", "rho0"):
+                v = float(value)
+                if not (math.isfinite(v) and v > 0):
+                    raise ValueError(f"{key} must be a finite positive number; got {value!r}")
+                changes[key] = v
+            else:
+                raise ValueError(f"unknown field parameter {key!r} (c, eta, rho0, psp)")
+        self._replace(field=dataclasses.replace(self._scenario.field, **changes))
+        self.planner.field = self._scenario.field
+
+    def set_safety(self, **changes) -> None:
+        """Change the safe planner's settings (see :class:`SafetyParams`)."""
+        names = {f.name for f in dataclasses.fields(self._scenario.safety)}
+        for key, value in changes.items():
+            if key not in names:
+                raise ValueError(f"unknown safety parameter {key!r} ({', '.join(sorted(names))})")
+            v = float(value)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{key} must be a finite non-negative number; got {value!r}")
+            changes[key] = v
+        self._replace(safety=dataclasses.replace(self._scenario.safety, **changes))
+        self.planner.safety = self._scenario.safety
+
+    def set_estimator(self, Q=None, R=None) -> None:
+        """Change the filter's Q and/or R (scalar times I, or 3x3), live."""
+        changes = {}
+        if Q is not None:
+            as_covariance(Q, "Q")
+            changes["Q"] = Q
+        if R is not None:
+            as_covariance(R, "R")
+            changes["R"] = R
+        if "Q" in changes:
+            self.ekf.Q = changes["Q"]
+        if "R" in changes:
+            self.ekf.R = changes["R"]
+        self._replace(estimator=dataclasses.replace(self._scenario.estimator, **changes))
+
+    def set_sensor(self, sigma=None, dropout=None) -> None:
+        """Change the simulated tracker's noise std and dropout probability."""
+        changes = {}
+        if sigma is not None:
+            s = float(sigma)
+            if not (math.isfinite(s) and s >= 0):
+                raise ValueError(f"sigma must be a finite non-negative number of metres; got {sigma!r}")
+            changes["sigma"] = s
+        if dropout is not None:
+            p = float(dropout)
+            if not (0.0 <= p <= 1.0):
+                raise ValueError(f"dropout must be a probability in [0, 1]; got {dropout!r}")
+            changes["dropout"] = p
+        self._replace(sensor=dataclasses.replace(self._scenario.sensor, **changes))
+
+    def set_target(self, position) -> None:
+        """Send the tip to a fixed point (a dragged target); replaces a circle."""
+        self._target_override = _require_vec3(position, "target position")
+
+    def _track(self, index: int) -> _ObstacleTrack:
+        if not (0 <= index < len(self.obstacles)):
+            raise ValueError(f"no obstacle {index}: there are {len(self.obstacles)}")
+        return self.obstacles[index]
+
+    def set_obstacle_position(self, index: int, position) -> None:
+        """Hold obstacle ``index`` at ``position`` (it becomes 'dragged')."""
+        track = self._track(index)
+        track.held = _require_vec3(position, "obstacle position")
+        track.motion = "dragged"
+
+    def set_obstacle_motion(self, index: int, motion: str, velocity=None) -> None:
+        """'scripted' (as in the scenario), 'velocity' (constant ``velocity``
+        from where it is now) or 'dragged' (held where it is now)."""
+        track = self._track(index)
+        if motion not in OBSTACLE_MOTIONS:
+            raise ValueError(f"motion must be one of {', '.join(OBSTACLE_MOTIONS)}; got {motion!r}")
+        if motion == "velocity":
+            track.velocity = _require_vec3(track.spec.velocity if velocity is None else velocity, "obstacle velocity")
+        track.held = track.position.copy()
+        track.anchor_t = self.t
+        track.motion = motion
+
+    def add_obstacle(self, spec: ObstacleSpec) -> int:
+        """Add an obstacle (moving as its spec says); returns its index."""
+        if not (math.isfinite(spec.radius) and spec.radius >= 0):
+            raise ValueError(f"obstacle radius must be a finite non-negative number; got {spec.radius!r}")
+        _require_vec3(spec.position, "obstacle position")
+        _require_vec3(spec.velocity, "obstacle velocity")
+        self._replace(obstacles=self._scenario.obstacles + (spec,))
+        self.obstacles.append(_ObstacleTrack(spec, self.t))
+        # a spec's scripted motion is defined from t = 0; start it where it is now
+        self.obstacles[-1].motion = "velocity" if any(spec.velocity) else "dragged"
+        self.obstacles[-1].held = np.asarray(spec.position, dtype=float).copy()
+        self.obstacles[-1].anchor_t = self.t
+        self.obstacles[-1].position = self.obstacles[-1].held.copy()
+        return len(self.obstacles) - 1
+
+    def remove_obstacle(self, index: int) -> None:
+        self._track(index)
+        del self.obstacles[index]
+        obs = list(self._scenario.obstacles)
+        del obs[index]
+        self._replace(obstacles=tuple(obs))
+
+    # ---- one tick ------------------------------------------------------------
+    def current_target(self):
+        """Target position and velocity at the current time."""
+        if self._target_override is not None:
+            return self._target_override.copy(), np.zeros(3)
+        return target_at(self._scenario.target, self.t, self._tip0)
+
+    def step(self) -> Tick:
+        """Advance one tick (see the module docstring) and report it."""
+        sc = self._scenario
+        robot, dt = sc.robot, sc.dt
+        t = self.t
+        nonfinite = False
+
+        for track in self.obstacles:
+            track.advance(t, dt)
+        obstacles = [track.state() for track in self.obstacles]
+        target, target_velocity = self.current_target()
+
+        # 1. the tip tracker
+        tip_true = kinematics.position(self.q_true, 1.0, robot.d)
+        z = None
+        if not (sc.sensor.dropout > 0.0 and self._rng_dropout.random() < sc.sensor.dropout):
+            z = tip_true + sc.sensor.sigma * self._rng_sensor.standard_normal(3)
+
+        # 2. the EKF
+        self.ekf.step(self._u_prev, z)
+        q_est = self.ekf.x
+        P = self.ekf.P
+
+        # convergence gate: the tip std from P, and a plausible windowed NIS
+        J_tip = kinematics.jacobian(q_est, 1.0, robot.d)
+        tip_cov = J_tip @ P @ J_tip.T
+        tip_sigma = float(math.sqrt(max(np.linalg.eigvalsh(tip_cov)[-1], 0.0)))
+        wnis = self.ekf.windowed_nis()
+        converged = tip_sigma < sc.safety.sigma_gate and (wnis is None or wnis < _NIS_GATE)
+
+        # 3. the planner (estimate only)
+        try:
+            plan = self.planner.plan(sc.planner, q_est, P, target, target_velocity, obstacles, dt, converged)
+            u_planned = np.asarray(plan.u, dtype=float)
+            if not np.all(np.isfinite(u_planned)):
+                raise FloatingPointError("planner returned a non-finite command")
+        except (np.linalg.LinAlgError, FloatingPointError):
+            nonfinite = True
+            u_planned = np.zeros(3)
+            plan = PlanResult(u=u_planned, v_att=np.zeros(3), v_rep=np.zeros(3),
+                              psp_points=kinematics.position(q_est, np.asarray(sc.field.psp), robot.d),
+                              status="stopped: planner failed")
+
+        # 4. motors and the truth
+        u = np.clip(u_planned, -robot.speed_max, robot.speed_max)
+        saturated = bool(np.any(u != u_planned))
+        q_next = self.q_true + dt * u
+        if robot.process_sigma > 0.0:
+            q_next = q_next + robot.process_sigma * self._rng_process.standard_normal(3)
+        q_next = np.clip(q_next, robot.q_min, robot.q_max)
+
+        # metrics of this tick, on the truth at t
+        if obstacles:
+            centres = np.array([o.position for o in obstacles])
+            radii = np.array([o.radius for o in obstacles])
+            h, xi_star = geometry.clearances(self.q_true, centres, radii, robot.radius, robot.d)
+            j = int(np.argmin(h))
+            clearance, clearance_xi = float(h[j]), float(xi_star[j])
+        else:
+            centres, radii = np.zeros((0, 3)), np.zeros(0)
+            clearance = clearance_xi = None
+        err = q_est - self.q_true
+        try:
+            nees = float(err @ np.linalg.solve(P, err))
+        except np.linalg.LinAlgError:
+            nees = math.inf
+        sv = np.linalg.svd(J_tip, compute_uv=False)
+
+        tick = Tick(
+            k=self.k, t=t,
+            q_true=self.q_true.copy(), q_est=q_est, P=P,
+            tip_true=tip_true, tip_est=kinematics.position(q_est, 1.0, robot.d),
+            tip_meas=None if z is None else z.copy(),
+            innovation=self.ekf.innovation, nis=self.ekf.nis, nees=nees,
+            u=u, u_planned=u_planned, plan=plan,
+            target=target, target_velocity=target_velocity,
+            obstacle_positions=centres, obstacle_radii=radii,
+            clearance_true=clearance, clearance_xi=clearance_xi,
+            collision=bool(clearance is not None and clearance < 0.0),
+            converged=bool(converged), tip_sigma=tip_sigma, windowed_nis=wnis,
+            observability_cond=float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf,
+            saturated=saturated, nonfinite=nonfinite,
+        )
+        self.q_true = q_next
+        self._u_prev = u
+        self.k += 1
+        return tick
+
+    def run(self, steps: Optional[int] = None, callback=None) -> List[Tick]:
+        """Step ``steps`` times (default: the scenario's duration / dt)."""
+        n = int(round(self._scenario.duration / self._scenario.dt)) if steps is None else int(steps)
+        ticks = []
+        for _ in range(n):
+            tick = self.step()
+            ticks.append(tick)
+            if callback is not None:
+                callback(tick)
+        return ticks
+
+
+# Windowed mean NIS above this means the filter's model disagrees with the
+# data (R far too small, a jump): the estimate is not trusted. The 99.9 %
+# point of the mean of 40 chi2(3) draws is about 4.6; a factor 3 above it
+# leaves room for a mistuned-but-usable R.
+_NIS_GATE = 15.0
