@@ -135,6 +135,40 @@ def _g2(t):
     return np.where(small, series, closed)
 
 
+def _scalar_fs(t: float):
+    """f1, f2, f1', f2' of theta^2 = t for one float (the hot path: math, not numpy)."""
+    if t < _SERIES_T:
+        f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
+        f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
+        g1 = -1.0 / 24.0 + t * (2.0 / 720.0 + t * (-3.0 / 40320.0 + t * (4.0 / 3628800.0 - t * 5.0 / 479001600.0)))
+        g2 = -1.0 / 6.0 + t * (2.0 / 120.0 + t * (-3.0 / 5040.0 + t * (4.0 / 362880.0 - t * 5.0 / 39916800.0)))
+        return f1, f2, g1, g2
+    r = math.sqrt(t)
+    c, s = math.cos(r), math.sin(r)
+    return (1.0 - c) / t, s / r, (r * s - 2.0 * (1.0 - c)) / (2.0 * t * t), (r * c - s) / (2.0 * t * r)
+
+
+def _scalar_args(q, xi, d):
+    """(l1, l2, l3, xi, d) as floats when q is one configuration and xi one
+    float, else None (the vectorised path handles it, with its checks)."""
+    if isinstance(xi, (float, int)) and isinstance(q, np.ndarray) and q.shape == (3,) and q.dtype == np.float64:
+        l1, l2, l3 = q.tolist()
+    elif isinstance(xi, (float, int)) and isinstance(q, (list, tuple)) and len(q) == 3:
+        try:
+            l1, l2, l3 = (float(v) for v in q)
+        except (TypeError, ValueError):
+            return None
+    else:
+        return None
+    xi = float(xi)
+    d = float(d)
+    if not (math.isfinite(l1) and math.isfinite(l2) and math.isfinite(l3)):
+        return None  # the vectorised path raises the error
+    if not (0.0 <= xi <= 1.0) or not (math.isfinite(d) and d > 0.0):
+        return None
+    return l1, l2, l3, xi, d
+
+
 # --------------------------------------------------------------------------
 # configuration space (eq. 2-4)
 
@@ -209,6 +243,14 @@ def position(q, xi=1.0, d=0.0134):
     p = (cos phi (1 - cos kappa s) / kappa, sin phi (1 - cos kappa s) / kappa, sin(kappa s) / kappa)
     with s = xi * ell, computed in the smooth form of the module docstring.
     """
+    args = _scalar_args(q, xi, d)
+    if args is not None:
+        l1, l2, l3, xi, d = args
+        a = xi * (l2 - l3) / (_SQRT3 * d)
+        b = xi * (l2 + l3 - 2.0 * l1) / (3.0 * d)
+        s = xi * (l1 + l2 + l3) / 3.0
+        f1, f2, _, _ = _scalar_fs(a * a + b * b)
+        return np.array([a * s * f1, b * s * f1, s * f2])
     q = _as_q(q)
     xi = _as_xi(xi)
     d = _as_d(d)
@@ -300,6 +342,9 @@ def jacobian(q, xi=1.0, d=0.0134):
          [2 a b s f1',         s f1 + 2 b^2 s f1',  b f1],
          [2 a s f2',           2 b s f2',           f2  ]].
     """
+    args = _scalar_args(q, xi, d)
+    if args is not None:
+        return _jacobian_scalar(*args)
     q = _as_q(q)
     xi = _as_xi(xi)
     d = _as_d(d)
@@ -325,6 +370,28 @@ def jacobian(q, xi=1.0, d=0.0134):
     )
     # M scales with xi: dp/dq = D(xi) @ (xi * M)
     return (D * xi[..., None, None]) @ M if xi.ndim == 1 else (D * float(xi)) @ M
+
+
+def _jacobian_scalar(l1, l2, l3, xi, d):
+    """:func:`jacobian` for one configuration and one xi, in plain floats."""
+    a = xi * (l2 - l3) / (_SQRT3 * d)
+    b = xi * (l2 + l3 - 2.0 * l1) / (3.0 * d)
+    s = xi * (l1 + l2 + l3) / 3.0
+    f1, f2, g1, g2 = _scalar_fs(a * a + b * b)
+    dxa, dxb, dxs = s * f1 + 2.0 * a * a * s * g1, 2.0 * a * b * s * g1, a * f1
+    dya, dyb, dys = dxb, s * f1 + 2.0 * b * b * s * g1, b * f1
+    dza, dzb, dzs = 2.0 * a * s * g2, 2.0 * b * s * g2, f2
+    ka = xi / (_SQRT3 * d)
+    kb = xi / (3.0 * d)
+    ks = xi / 3.0
+    # rows of D times the columns of xi * M
+    return np.array(
+        [
+            [-2.0 * kb * dxb + ks * dxs, ka * dxa + kb * dxb + ks * dxs, -ka * dxa + kb * dxb + ks * dxs],
+            [-2.0 * kb * dyb + ks * dys, ka * dya + kb * dyb + ks * dys, -ka * dya + kb * dyb + ks * dys],
+            [-2.0 * kb * dzb + ks * dzs, ka * dza + kb * dzb + ks * dzs, -ka * dza + kb * dzb + ks * dzs],
+        ]
+    )
 
 
 def observability(q, d=0.0134):
