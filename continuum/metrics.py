@@ -1,0 +1,203 @@
+"""Run metrics: what ``continuum-sim run --json`` reports (issue 2, section 6).
+
+:func:`summarize` turns a list of :class:`~continuum.simulation.Tick` into a
+JSON-safe dict (no NaN or inf: a value that does not exist is ``None``). Each
+number comes from one small function below that works on plain arrays, so the
+definitions can be tested on hand-made series.
+
+Definitions (SI units, t is the tick's time):
+
+- settle time of an error series e(t) under a threshold: the first time t_i
+  after which e stays within the threshold, i.e. the smallest i with
+  e_j <= threshold for every j >= i; ``None`` if the last value is above it.
+- ``tip_estimate_settle_s``: |tip_est - tip_true| within 1 mm.
+- ``state_estimate_settle_s``: max over the tendons of |l_est - l_true| within 0.5 mm.
+- ``tip_estimate_rmse_m``: RMS of |tip_est - tip_true| from the tip settle time on.
+- ``collisions``: ticks in which the true body intersects an obstacle.
+- ``min_clearance_m``: smallest true surface-to-surface clearance (None without obstacles).
+- ``tip_error_final_m``: |tip_true - target| at the last tick (None without a target).
+- ``tracking_rmse_m``: RMS of |tip_true - target| over the run for a moving
+  (circle) target (None otherwise); ``tracking_rmse_settled_m`` the same over
+  the second half of the run (after the pull-in from the start pose).
+- ``nees_mean``: mean NEES over all ticks; ``nis_mean``: mean NIS over the
+  ticks that had a measurement; ``nees_mean_settled`` / ``nis_mean_settled``
+  the same from the state settle time on (the start-up transient, with an
+  initial error of several P0 std, dominates the plain means).
+- ``nonfinite_steps``: ticks where a state, estimate, covariance or command
+  was NaN or infinite, or the simulation had to replace one.
+- ``target_reached_s``: first time |tip_true - target| <= 2 mm (fixed target);
+  ``max_tip_deviation_m``: the largest |tip_true - target| after that (how far
+  avoidance pushed the tip away).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence
+
+import numpy as np
+
+__all__ = [
+    "summarize",
+    "settle_time",
+    "rms",
+    "mean_or_none",
+    "count_nonfinite",
+    "json_safe",
+    "TIP_SETTLE_M",
+    "STATE_SETTLE_M",
+    "TARGET_REACHED_M",
+]
+
+#: Tip estimate settle threshold (issue 2, section 6), m.
+TIP_SETTLE_M = 1e-3
+#: Tendon-length estimate settle threshold, m.
+STATE_SETTLE_M = 5e-4
+#: The true tip counts as at the target within this distance, m.
+TARGET_REACHED_M = 2e-3
+
+
+def json_safe(value):
+    """A float or None: numpy scalars to Python, NaN and inf to None."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    x = float(value)
+    return x if math.isfinite(x) else None
+
+
+def settle_index(error, threshold: float) -> Optional[int]:
+    """Smallest i such that error[j] <= threshold for all j >= i (None if the
+    last value is above the threshold or the series is empty or NaN there)."""
+    e = np.asarray(error, dtype=float)
+    if e.size == 0:
+        return None
+    outside = ~(e <= threshold)  # NaN counts as outside
+    if outside[-1]:
+        return None
+    bad = np.flatnonzero(outside)
+    return 0 if bad.size == 0 else int(bad[-1]) + 1
+
+
+def settle_time(t, error, threshold: float) -> Optional[float]:
+    """The first time after which ``error`` stays within ``threshold``: t at
+    :func:`settle_index` (None if it never settles)."""
+    i = settle_index(error, threshold)
+    return None if i is None else float(np.asarray(t, dtype=float)[i])
+
+
+def rms(values) -> Optional[float]:
+    """Root mean square of a 1-D series (None if empty)."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return None
+    return float(math.sqrt(float(np.mean(v * v))))
+
+
+def mean_or_none(values) -> Optional[float]:
+    """Mean of a series, None if it is empty or not finite."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return None
+    m = float(np.mean(v))
+    return m if math.isfinite(m) else None
+
+
+def first_time_within(t, error, threshold: float) -> Optional[int]:
+    """Index of the first tick with error <= threshold (None if none)."""
+    hits = np.flatnonzero(np.asarray(error, dtype=float) <= threshold)
+    return int(hits[0]) if hits.size else None
+
+
+def count_nonfinite(ticks) -> int:
+    """Ticks where q_true, q_est, P, u or u_planned had a NaN or inf, or the
+    simulation flagged a caught non-finite value."""
+    n = 0
+    for tk in ticks:
+        ok = (np.all(np.isfinite(tk.q_true)) and np.all(np.isfinite(tk.q_est)) and np.all(np.isfinite(tk.P))
+              and np.all(np.isfinite(tk.u)) and np.all(np.isfinite(tk.u_planned)))
+        if not ok or tk.nonfinite:
+            n += 1
+    return n
+
+
+def _has_target(scenario) -> bool:
+    tg = scenario.target
+    return tg is not None and (tg.position is not None or tg.circle is not None)
+
+
+def _moving_target(scenario) -> bool:
+    tg = scenario.target
+    return tg is not None and tg.position is None and tg.circle is not None
+
+
+def summarize(ticks: Sequence, scenario, wall_s: float) -> dict:
+    """The metrics of one run (see the module docstring), JSON-safe.
+
+    ``ticks``: what :meth:`Simulation.run` returned; ``scenario``: the one that
+    was run (with any overrides); ``wall_s``: seconds spent stepping.
+    """
+    n = len(ticks)
+    t = np.array([tk.t for tk in ticks], dtype=float)
+    tip_true = np.array([tk.tip_true for tk in ticks], dtype=float).reshape(n, 3)
+    tip_est = np.array([tk.tip_est for tk in ticks], dtype=float).reshape(n, 3)
+    q_err = np.abs(np.array([tk.q_est - tk.q_true for tk in ticks], dtype=float).reshape(n, 3))
+    tip_est_err = np.linalg.norm(tip_est - tip_true, axis=1)
+    clear = [tk.clearance_true for tk in ticks if tk.clearance_true is not None]
+
+    i_tip = settle_index(tip_est_err, TIP_SETTLE_M)
+    i_state = settle_index(q_err.max(axis=1), STATE_SETTLE_M)
+
+    tip_error_final = tracking = tracking_settled = reached_s = max_dev = None
+    if _has_target(scenario) and n:
+        target = np.array([tk.target for tk in ticks], dtype=float).reshape(n, 3)
+        tip_err = np.linalg.norm(tip_true - target, axis=1)
+        tip_error_final = float(tip_err[-1])
+        if _moving_target(scenario):
+            tracking = rms(tip_err)
+            tracking_settled = rms(tip_err[n // 2:])
+        else:
+            i_reach = first_time_within(t, tip_err, TARGET_REACHED_M)
+            if i_reach is not None:
+                reached_s = float(t[i_reach])
+                max_dev = float(np.max(tip_err[i_reach:]))
+
+    summary = {
+        "scenario": scenario.name,
+        "planner": scenario.planner,
+        "seed": int(scenario.seed),
+        "steps": n,
+        "dt": float(scenario.dt),
+        "wall_s": float(wall_s),
+        "collisions": int(sum(1 for tk in ticks if tk.collision)),
+        "min_clearance_m": min(clear) if clear else None,
+        "tip_error_final_m": tip_error_final,
+        "tracking_rmse_m": tracking,
+        "tip_estimate_settle_s": None if i_tip is None else float(t[i_tip]),
+        "state_estimate_settle_s": None if i_state is None else float(t[i_state]),
+        "tip_estimate_rmse_m": None if i_tip is None else rms(tip_est_err[i_tip:]),
+        "nees_mean": mean_or_none([tk.nees for tk in ticks]),
+        "nis_mean": mean_or_none([tk.nis for tk in ticks if tk.nis is not None]),
+        "nonfinite_steps": count_nonfinite(ticks),
+        # extras
+        "nees_mean_settled": None if i_state is None else mean_or_none([tk.nees for tk in ticks[i_state:]]),
+        "nis_mean_settled": None if i_state is None else mean_or_none(
+            [tk.nis for tk in ticks[i_state:] if tk.nis is not None]),
+        "steps_per_s": (n / wall_s) if wall_s > 0 else None,
+        "first_collision_s": next((float(tk.t) for tk in ticks if tk.collision), None),
+        "min_clearance_xi": None,
+        "tracking_rmse_settled_m": tracking_settled,
+        "target_reached_s": reached_s,
+        "max_tip_deviation_m": max_dev,
+        "saturated_steps": int(sum(1 for tk in ticks if tk.saturated)),
+        "hold_steps": int(sum(1 for tk in ticks if str(tk.plan.status).startswith("hold"))),
+        "unconverged_steps": int(sum(1 for tk in ticks if not tk.converged)),
+        "dropout_steps": int(sum(1 for tk in ticks if tk.tip_meas is None)),
+    }
+    if clear:
+        j = int(np.argmin([tk.clearance_true if tk.clearance_true is not None else math.inf for tk in ticks]))
+        summary["min_clearance_xi"] = ticks[j].clearance_xi
+    return {k: json_safe(v) if not isinstance(v, str) else v for k, v in summary.items()}
