@@ -6,6 +6,15 @@ x_{k+1} = x_k + dt u_k (eq. 12, so A = I, eq. 16), measurement y = p(q, xi=1)
 updates with the measurement linearised at the *predicted* state, as eq. (22)
 is written. filterpy's ``predict_update`` linearises before the prediction, so
 it is not used.
+
+Optionally (``iterations > 1``) the update is *iterated* (IEKF): it is
+re-linearised at its own result until the step is below ``tol``, each pass
+x_{i+1} = x_pred + K_i (y - g(x_i) - C_i (x_pred - x_i)) with C_i = J(x_i, 1),
+K_i from C_i; the first pass is eq. (22) exactly. From a prior of 10 mm
+against a 0.1 mm tracker the single linearised step of eq. (22) leaves about
+1 mm of error while P shrinks to about 0.1 mm, and the filter is
+overconfident (mean NEES in the thousands) for the first 1-2 s; the iterated
+update is consistent from the first tick (README, "Estimator").
 """
 
 from __future__ import annotations
@@ -55,16 +64,34 @@ class TendonEKF:
     dt : tick, s.
     d : tendon offset, m.
     nis_window : number of recent ticks the windowed NIS averages over.
+    iterations : passes of the measurement update; 1 is eq. (22), more is the
+        iterated EKF (stops early once a pass moves the state by < ``tol``).
+    tol : step (m, max over tendons) below which the iteration stops.
     """
 
-    def __init__(self, x0, P0, Q, R, dt: float, d: float = 0.0134, nis_window: int = 40):
+    def __init__(
+        self,
+        x0,
+        P0,
+        Q,
+        R,
+        dt: float,
+        d: float = 0.0134,
+        nis_window: int = 40,
+        iterations: int = 1,
+        tol: float = 1e-7,
+    ):
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (3,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 must be 3 finite tendon lengths; got {x0}")
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds; got {dt}")
+        if int(iterations) != iterations or iterations < 1:
+            raise ValueError(f"iterations must be a whole number >= 1; got {iterations}")
         self.dt = float(dt)
         self.d = float(d)
+        self.iterations = int(iterations)
+        self.tol = float(tol)
         ekf = ExtendedKalmanFilter(dim_x=3, dim_z=3, dim_u=3)
         ekf.x = x0.reshape(3, 1).copy()
         ekf.P = as_covariance(P0, "P0").copy()
@@ -143,6 +170,19 @@ class TendonEKF:
             raise ValueError(f"z must be a finite tip position; got {z.ravel()}")
         x_prior, P_prior = ekf.x.copy(), ekf.P.copy()
         ekf.update(z, self._hjacobian, self._hx)
+        # the innovation and its covariance at the prediction (eq. 22)
+        nu, S = ekf.y[:, 0].copy(), ekf.S.copy()
+        for _ in range(self.iterations - 1):
+            if not np.all(np.isfinite(ekf.x)) or np.max(np.abs(ekf.x - x_prior)) < self.tol:
+                break
+            x_i = ekf.x.copy()
+            H_i = self._hjacobian(x_i)
+            h_i = self._hx(x_i)
+            ekf.x, ekf.P = x_prior.copy(), P_prior.copy()
+            # the measurement linearised about x_i, evaluated at the prior
+            ekf.update(z, lambda x, H=H_i: H, lambda x, H=H_i, h=h_i, xi=x_i: h + H @ (x - xi))
+            if np.max(np.abs(ekf.x - x_i)) < self.tol:
+                break
         if not (np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))):
             # never let a NaN into the state: keep the prediction instead
             ekf.x, ekf.P = x_prior, P_prior
@@ -152,9 +192,8 @@ class TendonEKF:
             return
         # Joseph form keeps P symmetric; symmetrise against round-off anyway
         ekf.P = 0.5 * (ekf.P + ekf.P.T)
-        innovation = ekf.y[:, 0].copy()
-        self.innovation = innovation
-        self.nis = float(innovation @ np.linalg.solve(ekf.S, innovation))
+        self.innovation = nu
+        self.nis = float(nu @ np.linalg.solve(S, nu))
         self._nis_recent.append(self.nis)
 
     def _hx(self, x):

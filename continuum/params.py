@@ -54,6 +54,10 @@ class EstimatorParams:
     """Initial covariance, m^2."""
     x0: Union[str, Vec3] = "random"
     """``"random"``: drawn from N(q0, P0); or explicit initial lengths, m."""
+    iterations: int = 5
+    """Passes of the measurement update: 1 is eq. (22) as printed (the
+    ``paper`` preset); more re-linearises at the updated state (iterated EKF),
+    which keeps the filter consistent through the initial transient."""
 
 
 @dataclass(frozen=True)

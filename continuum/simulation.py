@@ -204,7 +204,7 @@ class Simulation:
             x0 = np.random.default_rng(init_ss).multivariate_normal(self.q_true, P0)
         else:
             x0 = np.array(sc.estimator.x0, dtype=float)
-        self.ekf = TendonEKF(x0, P0, sc.estimator.Q, sc.estimator.R, sc.dt, robot.d)
+        self.ekf = TendonEKF(x0, P0, sc.estimator.Q, sc.estimator.R, sc.dt, robot.d, iterations=sc.estimator.iterations)
         self.planner = Planner(robot, sc.field, sc.safety)
         self._tip0 = kinematics.position(self.q_true, 1.0, robot.d)
         self._target_override: Optional[np.ndarray] = None

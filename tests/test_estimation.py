@@ -46,6 +46,29 @@ def test_one_tick_equals_eq_22():
     np.testing.assert_allclose(ekf.P, P_ref, rtol=1e-6, atol=1e-20)
 
 
+def test_iterated_update_is_gauss_newton_on_the_map_problem():
+    """iterations > 1: the result x satisfies the IEKF fixed point
+    x = x_pred + K(x) (y - g(x) - C(x) (x_pred - x)), checked independently."""
+    x0 = np.array([0.092, 0.108, 0.1])
+    P0, Q, R = 1e-4 * np.eye(3), 1e-10 * np.eye(3), 1e-8 * np.eye(3)
+    q_true = np.array([0.1, 0.1, 0.1])
+    y = K.position(q_true, 1.0, D)
+    ekf = TendonEKF(x0, P0, Q, R, DT, D, iterations=20, tol=1e-13)
+    ekf.step(np.zeros(3), y)
+    x = ekf.x
+    Pp = P0 + Q
+    C = K.jacobian(x, 1.0, D)
+    Kg = Pp @ C.T @ np.linalg.inv(C @ Pp @ C.T + R)
+    np.testing.assert_allclose(x, x0 + Kg @ (y - K.position(x, 1.0, D) - C @ (x0 - x)), atol=1e-12)
+    np.testing.assert_allclose(ekf.P, (np.eye(3) - Kg @ C) @ Pp, rtol=1e-6, atol=1e-22)
+    # a single pass (eq. 22) leaves far more error from this 11 mm prior
+    single = TendonEKF(x0, P0, Q, R, DT, D, iterations=1)
+    single.step(np.zeros(3), y)
+    assert np.abs(x - q_true).max() < 0.2 * np.abs(single.x - q_true).max()
+    # NIS is reported against the prediction in both cases
+    assert ekf.nis == pytest.approx(single.nis, rel=1e-12)
+
+
 def test_dropout_tick_only_predicts():
     ekf = TendonEKF([0.1, 0.1, 0.1], 1e-6, 1e-10, 1e-8, DT, D)
     P_before = ekf.P
@@ -174,18 +197,29 @@ MATCHED = dict(
 
 @pytest.mark.slow
 def test_filter_is_consistent_when_q_and_r_match_the_noise():
-    """After the initial transient (t >= 2 s) the mean NEES and NIS over 50 runs
-    lie in the 95 % band. Before it the filter is overconfident: the first
-    update from a 10 mm prior against a 0.1 mm sensor is one large linearised
-    step that leaves ~1 mm of error while P collapses to ~0.1 mm (README,
-    "Estimator"); that is pinned here too so the README cannot drift."""
+    """The default (iterated) filter: mean NEES and NIS over 50 runs inside the
+    95 % band at every checked time, from the first ticks on."""
+    runs = 50
+    times = [0.05, 0.5, 2.0, 4.0]
+    lo, hi = chi2_band(runs)
+    nees, nis = mean_nees_nis_at(times, runs, **MATCHED)
+    assert np.all((nees > lo) & (nees < hi)), (nees, (lo, hi))
+    assert np.all((nis > lo) & (nis < hi)), (nis, (lo, hi))
+
+
+@pytest.mark.slow
+def test_single_pass_eq_22_is_overconfident_in_the_transient_only():
+    """Eq. (22) as printed (iterations = 1): the first update from a 10 mm
+    prior against a 0.1 mm sensor is one large linearised step that leaves
+    ~1 mm of error while P shrinks to ~0.1 mm, so the mean NEES is far above
+    the band at 0.5 s; from about 2 s on it is inside (README, "Estimator")."""
     runs = 50
     times = [0.5, 2.0, 3.0, 4.0]
     lo, hi = chi2_band(runs)
-    nees, nis = mean_nees_nis_at(times, runs, **MATCHED)
+    nees, nis = mean_nees_nis_at(times, runs, estimator=EstimatorParams(iterations=1), **MATCHED)
+    assert nees[0] > 10 * hi, nees
     assert np.all((nees[1:] > lo) & (nees[1:] < hi)), (nees, (lo, hi))
     assert np.all((nis[1:] > lo) & (nis[1:] < hi)), (nis, (lo, hi))
-    assert nees[0] > 10 * hi, nees
 
 
 @pytest.mark.slow
