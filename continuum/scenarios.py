@@ -14,7 +14,7 @@ Layout (all tables optional)::
 
     name, description, duration, dt, seed, planner        top level
     [robot]      d, radius, q0, q_min, q_max, speed_max, process_sigma
-    [estimator]  Q, R, P0 (number times I, or 3x3), x0 ("random" or 3 numbers)
+    [estimator]  Q, R, P0 (number times I, or 3x3), x0 ("random" or 3 numbers), iterations
     [sensor]     sigma, dropout
     [field]      c, eta, rho0, psp
     [safety]     the fields of SafetyParams (the safe planner's settings)
@@ -218,6 +218,32 @@ def _covariance(src, key, value):
     return matrix
 
 
+def _by_default(src, key, value, default):
+    """A value typed by a field's default (for fields without a dedicated
+    reader): a bool wants a boolean, a string a string, an int an integer
+    >= 0, a float a finite number >= 0."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ScenarioError(src, key, f"must be true or false; got {_show(value)} ({_kind(value)})")
+        return value
+    if isinstance(default, str):
+        return _string(src, key, value)
+    if isinstance(default, int):
+        n = _integer(src, key, value)
+        if n < 0:
+            raise ScenarioError(src, key, f"must be >= 0; got {n}")
+        return n
+    if isinstance(default, float):
+        return _non_negative(src, key, value)
+    raise ScenarioError(src, key, "cannot be set from a scenario file")
+
+
+def _rest(src, prefix: str, table, record, handled) -> dict:
+    """Values for the fields of ``record`` that ``handled`` does not cover."""
+    return {name: _by_default(src, f"{prefix}.{name}", v, getattr(record, name))
+            for name, v in table.items() if name not in handled}
+
+
 def _closest_hint(value: str, options) -> str:
     close = difflib.get_close_matches(value, options, n=1, cutoff=0.5)
     return f"; did you mean {close[0]!r}?" if close else ""
@@ -239,7 +265,8 @@ def _parse_robot(src, table) -> RobotParams:
         "speed_max": lambda k, v: _positive(src, k, v, "m/s"),
         "process_sigma": lambda k, v: _non_negative(src, k, v, "m"),
     }
-    values = {name: readers[name](f"robot.{name}", v) for name, v in table.items()}
+    values = {name: readers[name](f"robot.{name}", v) for name, v in table.items() if name in readers}
+    values.update(_rest(src, "robot", table, base, readers))
     robot = dataclasses.replace(base, **values)
     if robot.q_min >= robot.q_max:
         key = "robot.q_min" if "q_min" in table else "robot.q_max"
@@ -272,7 +299,14 @@ def _parse_estimator(src, table) -> EstimatorParams:
             values["x0"] = x0
         else:
             raise ScenarioError(src, "estimator.x0", f'must be "random" or 3 tendon lengths [l1, l2, l3] (m); got {_show(v)} ({_kind(v)})')
-    return dataclasses.replace(EstimatorParams(), **values)
+    if "iterations" in table:
+        n = _integer(src, "estimator.iterations", table["iterations"])
+        if n < 1:
+            raise ScenarioError(src, "estimator.iterations", f"must be >= 1 (1 = eq. (22) as printed); got {n}")
+        values["iterations"] = n
+    base = EstimatorParams()
+    values.update(_rest(src, "estimator", table, base, ("Q", "R", "P0", "x0", "iterations")))
+    return dataclasses.replace(base, **values)
 
 
 def _parse_sensor(src, table) -> SensorParams:
@@ -285,7 +319,9 @@ def _parse_sensor(src, table) -> SensorParams:
         if not 0.0 <= p <= 1.0:
             raise ScenarioError(src, "sensor.dropout", f"must be a probability in [0, 1]; got {p!r}")
         values["dropout"] = p
-    return dataclasses.replace(SensorParams(), **values)
+    base = SensorParams()
+    values.update(_rest(src, "sensor", table, base, ("sigma", "dropout")))
+    return dataclasses.replace(base, **values)
 
 
 def _parse_field(src, table) -> FieldParams:
@@ -308,34 +344,18 @@ def _parse_field(src, table) -> FieldParams:
                 raise ScenarioError(src, f"field.psp[{i}]", f"must lie in (0, 1] (1 = tip); got {xi!r}")
             psp.append(xi)
         values["psp"] = tuple(psp)
-    return dataclasses.replace(FieldParams(), **values)
+    base = FieldParams()
+    values.update(_rest(src, "field", table, base, ("c", "eta", "rho0", "psp")))
+    return dataclasses.replace(base, **values)
 
 
 def _parse_safety(src, table) -> SafetyParams:
     """SafetyParams fields, typed by their defaults (so new fields of the safe
     planner are accepted without a change here): a bool wants a boolean, a
     string a string, a number a finite number >= 0."""
-    fields = {f.name: f for f in dataclasses.fields(SafetyParams)}
-    _check_keys(src, "safety", table, list(fields))
     base = SafetyParams()
-    values = {}
-    for name, v in table.items():
-        key = f"safety.{name}"
-        default = getattr(base, name)
-        if isinstance(default, bool):
-            if not isinstance(v, bool):
-                raise ScenarioError(src, key, f"must be true or false; got {_show(v)} ({_kind(v)})")
-            values[name] = v
-        elif isinstance(default, str):
-            values[name] = _string(src, key, v)
-        elif isinstance(default, int):
-            n = _integer(src, key, v)
-            if n < 0:
-                raise ScenarioError(src, key, f"must be >= 0; got {n}")
-            values[name] = n
-        else:
-            values[name] = _non_negative(src, key, v)
-    return dataclasses.replace(base, **values)
+    _check_keys(src, "safety", table, [f.name for f in dataclasses.fields(SafetyParams)])
+    return dataclasses.replace(base, **_rest(src, "safety", table, base, ()))
 
 
 def _parse_target(src, table) -> Optional[TargetSpec]:
@@ -531,18 +551,22 @@ def describe(name: str) -> str:
 
 
 def paper_preset(scenario: Scenario) -> Scenario:
-    """The same scenario with the paper's settings: planner ``paper`` and
-    Table I's Q = 1e-10 I, R = 2.5e-7 I, c = 2, eta = 2e-9, rho0 = 0.065 m.
+    """The same scenario with the paper's settings: planner ``paper``,
+    Table I's Q = 1e-10 I, R = 2.5e-7 I, c = 2, eta = 2e-9, rho0 = 0.065 m,
+    and the EKF update of eq. (22) as printed (one pass, ``iterations = 1``).
 
     (Table I's R does not match the simulated sigma = 1e-4 of section IV; the
     sensor is left as the scenario has it, so the filter is mistuned on
     purpose, as printed. GUIDE.md section 3.)
     """
     t1 = PAPER_TABLE_I
+    estimator = dataclasses.replace(scenario.estimator, Q=t1["Q"], R=t1["R"])
+    if hasattr(estimator, "iterations"):
+        estimator = dataclasses.replace(estimator, iterations=1)  # eq. (22): one linearised update
     return dataclasses.replace(
         scenario,
         planner="paper",
-        estimator=dataclasses.replace(scenario.estimator, Q=t1["Q"], R=t1["R"]),
+        estimator=estimator,
         field=dataclasses.replace(scenario.field, c=t1["c"], eta=t1["eta"], rho0=t1["rho0"]),
     )
 

@@ -1,0 +1,263 @@
+"""``continuum-sim``: run scenarios headless (issue 2, section 6).
+
+::
+
+    continuum-sim list
+    continuum-sim run SCENARIO [--seed N] [--planner safe|paper|none] [--paper]
+                      [--duration S] [--out DIR] [--json]
+
+SCENARIO is a built-in name (``continuum-sim list``) or a TOML file. ``--paper``
+applies :func:`continuum.scenarios.paper_preset` (planner ``paper`` and
+Table I's values); an explicit ``--planner`` is applied after it. ``--out DIR``
+writes ``timeseries.csv``, ``timeseries.npz``, the PNG figures and
+``summary.json``; ``--json`` prints the summary as one JSON object on stdout.
+
+Exit status: 0 on success, 2 for any mistake in the command line or the
+scenario (one line on stderr: ``continuum-sim: error: <file>: <key>: <problem>``),
+1 when the run itself cannot go on (e.g. a planner that is not available),
+130 on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional, Sequence
+
+from . import metrics, scenarios
+from .params import PLANNERS
+
+__all__ = ["main", "build_parser", "format_table"]
+
+PROG = "continuum-sim"
+#: Seconds between progress lines when stderr is not a terminal.
+PROGRESS_EVERY_S = 5.0
+#: Seconds between in-place progress updates on a terminal.
+PROGRESS_TTY_EVERY_S = 0.2
+
+
+class UsageError(Exception):
+    """A command-line mistake: exit status 2 with one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a mistake as one line (no usage block) and
+    raises instead of exiting, so ``main`` decides the exit status."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise UsageError(message)
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0; got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0; got {text!r}")
+    return value
+
+
+def _duration(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0; got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0; got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="Headless simulator of estimated whole-body obstacle avoidance "
+                                            "for a tendon-driven continuum arm.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    sub.add_parser("list", help="the built-in scenarios, one a line")
+    run = sub.add_parser("run", help="run a scenario and report its metrics")
+    run.add_argument("scenario", metavar="SCENARIO", help="a built-in name or a TOML file")
+    run.add_argument("--seed", type=_seed, metavar="N", help="random seed (default: the scenario's)")
+    run.add_argument("--planner", choices=PLANNERS, help="override the scenario's planner")
+    run.add_argument("--paper", action="store_true", help="the paper's preset: planner 'paper' and Table I's values")
+    run.add_argument("--duration", type=_duration, metavar="S", help="override the duration, s")
+    run.add_argument("--out", metavar="DIR", help="write timeseries.csv/.npz, figures and summary.json here")
+    run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    return parser
+
+
+# --------------------------------------------------------------------------
+# output
+
+
+def _format_value(key: str, value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool) or isinstance(value, int) or isinstance(value, str):
+        return str(value)
+    if key.endswith("_m"):
+        return f"{value * 1e3:.4g} mm"
+    if key.endswith("_s") and not key.endswith("per_s"):
+        return f"{value:.4g} s"
+    return f"{value:.4g}"
+
+
+def format_table(summary: dict) -> str:
+    """The summary as aligned ``key  value`` lines (lengths in mm)."""
+    width = max(len(k) for k in summary)
+    return "\n".join(f"{k.ljust(width)}  {_format_value(k, v)}" for k, v in summary.items())
+
+
+class _Progress:
+    """A progress line on stderr: updated in place on a terminal, else one
+    line every few seconds (nothing at all for short runs)."""
+
+    def __init__(self, total: int, stream=None):
+        self.total = max(int(total), 1)
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.start = time.perf_counter()
+        self.last = self.start
+        self.shown = False
+        self.count = 0
+
+    def __call__(self, tick) -> None:
+        self.count += 1
+        now = time.perf_counter()
+        every = PROGRESS_TTY_EVERY_S if self.tty else PROGRESS_EVERY_S
+        if now - self.last < every:
+            return
+        self.last = now
+        rate = self.count / max(now - self.start, 1e-9)
+        text = (f"{PROG}: t = {tick.t:7.2f} s  {self.count}/{self.total} steps "
+                f"({100.0 * self.count / self.total:3.0f} %, {rate:.0f} steps/s)")
+        if self.tty:
+            self.stream.write("\r" + text)
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# --------------------------------------------------------------------------
+# commands
+
+
+def _cmd_list(out) -> int:
+    names = scenarios.builtin_names()
+    width = max(len(n) for n in names)
+    for name in names:
+        out.write(f"{name.ljust(width)}  {scenarios.describe(name)}\n")
+    return 0
+
+
+def _prepare_out(out_dir: Optional[str]) -> Optional[Path]:
+    if out_dir is None:
+        return None
+    path = Path(out_dir)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out: cannot create directory {out_dir!r}: {exc.strerror or exc}") from None
+    return path
+
+
+def _cmd_run(args, out) -> int:
+    scenario = scenarios.load_scenario(args.scenario)
+    if args.paper:
+        scenario = scenarios.paper_preset(scenario)
+    scenario = scenarios.with_overrides(scenario, args.scenario, seed=args.seed,
+                                        planner=args.planner, duration=args.duration)
+    out_dir = _prepare_out(args.out)  # before the run: a bad --out fails fast
+
+    from .simulation import Simulation
+
+    sim = Simulation(scenario)
+    steps = int(round(scenario.duration / scenario.dt))
+    recorder = None
+    if out_dir is not None:
+        from .recorder import Recorder
+
+        recorder = Recorder()
+    progress = _Progress(steps)
+    ticks: List = []
+
+    def on_tick(tick):
+        ticks.append(tick)
+        if recorder is not None:
+            recorder.append(tick)
+        progress(tick)
+
+    start = time.perf_counter()
+    try:
+        for _ in range(steps):
+            on_tick(sim.step())
+    finally:
+        progress.close()
+    wall_s = time.perf_counter() - start
+    summary = metrics.summarize(ticks, sim.scenario, wall_s)
+
+    if out_dir is not None:
+        _write_outputs(out_dir, recorder, sim.scenario, summary)
+    if args.json:
+        out.write(json.dumps(summary, allow_nan=False) + "\n")
+    else:
+        out.write(format_table(summary) + "\n")
+        if out_dir is not None:
+            out.write(f"wrote {out_dir}/\n")
+    return 0
+
+
+def _write_outputs(out_dir: Path, recorder, scenario, summary: dict) -> None:
+    from . import figures  # matplotlib only when figures are asked for
+
+    try:
+        recorder.save_csv(out_dir / "timeseries.csv")
+        recorder.save_npz(out_dir / "timeseries.npz")
+        figures.write_figures(recorder.arrays(), scenario, out_dir)
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        (out_dir / "scenario.toml").write_text(scenarios.dump_scenario(scenario))
+    except OSError as exc:
+        raise UsageError(f"--out: cannot write into {str(out_dir)!r}: {exc.strerror or exc}") from None
+
+
+def main(argv: Optional[Sequence[str]] = None, stdout=None, stderr=None) -> int:
+    """Entry point of ``continuum-sim`` (and ``python -m continuum``);
+    returns the exit status."""
+    out = sys.stdout if stdout is None else stdout
+    err = sys.stderr if stderr is None else stderr
+
+    def fail(message: str, status: int = 2) -> int:
+        err.write(f"{PROG}: error: {' '.join(str(message).split())}\n")
+        err.flush()
+        return status
+
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "list":
+            return _cmd_list(out)
+        return _cmd_run(args, out)
+    except UsageError as exc:
+        return fail(str(exc))
+    except scenarios.ScenarioError as exc:
+        return fail(str(exc))
+    except NotImplementedError as exc:
+        return fail(f"cannot run: {exc}", status=1)
+    except KeyboardInterrupt:
+        return fail("interrupted", status=130)
+    except BrokenPipeError:
+        return 1
+    except SystemExit as exc:  # argparse's --help exits 0 through here
+        return int(exc.code or 0) if not isinstance(exc.code, str) else fail(exc.code)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
