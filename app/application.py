@@ -1,0 +1,549 @@
+"""The running app: one simulation, one viser server, the loop thread.
+
+Threads:
+
+- the **loop thread** (:class:`~app.loop.LoopThread`) owns the simulation and
+  the scene: each period it takes one snapshot of the controls, applies it,
+  steps the simulation and sends the tick's scene updates in one
+  ``server.atomic()``;
+- viser's **callback pool** runs the GUI and gizmo callbacks: they call the
+  action methods below, which only write the snapshot (:class:`~app.controls.Controls`),
+  except :meth:`App.screenshot` which waits on its browser there;
+- a short-lived **saver thread** per finished recording compresses and writes
+  the files, so that the loop never waits on it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import io
+import logging
+import secrets
+import threading
+import time
+import traceback
+from collections import deque
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+import viser
+
+from continuum import viz
+from continuum.params import ObstacleSpec, Scenario
+from continuum.recorder import Recorder
+from continuum.scenarios import builtin_names, load_scenario
+from continuum.simulation import Simulation
+
+from .controls import PAPER_VALUES, Controls, Settings, settings_from_scenario
+from .gui import Gui, build_gui
+from .loop import LoopThread
+from .scene import SceneView
+
+__all__ = ["App"]
+
+log = logging.getLogger("continuum.app")
+
+PLOT_WINDOW = 20.0  # s of history in the plots
+READOUT_PERIOD = 0.2  # s between read-out refreshes
+PLOT_PERIOD = 0.25  # s between plot refreshes
+NEW_OBSTACLE = ObstacleSpec(radius=0.005, position=(0.045, -0.035, 0.06), velocity=(0.0, 0.0, 0.0))
+
+
+def _stamp() -> str:
+    return _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
+
+
+class _Recording:
+    """A session being recorded: two scene serializers (one for the .viser
+    file, one for the HTML player: each can be serialized only once) and the
+    time series."""
+
+    def __init__(self, server: viser.ViserServer, base: Path):
+        self.base = base
+        self.scene = server.get_scene_serializer()
+        self.player = server.get_scene_serializer()
+        self.series = Recorder()
+        self.started = time.monotonic()
+        self.ticks = 0
+
+    def tick(self, tick, dt: float) -> None:
+        self.scene.insert_sleep(dt)
+        self.player.insert_sleep(dt)
+        self.series.append(tick)
+        self.ticks += 1
+
+    def save(self) -> List[Path]:
+        paths = []
+        viser_path = self.base.with_suffix(".viser")
+        viser_path.write_bytes(self.scene.serialize())
+        paths.append(viser_path)
+        html_path = self.base.with_suffix(".html")
+        html_path.write_text(self.player.as_html(), encoding="utf-8")
+        paths.append(html_path)
+        if len(self.series):
+            paths.append(Path(self.series.save_csv(self.base.with_suffix(".csv"))))
+            paths.append(Path(self.series.save_npz(self.base.with_suffix(".npz"))))
+        return paths
+
+
+class App:
+    """The browser app around one :class:`~continuum.simulation.Simulation`.
+
+    ``App(scenario).start()`` serves it; :meth:`stop` ends it. The action
+    methods (``set_param``, ``paper_values``, ``step_once``, ``reset``,
+    ``load_scenario``, obstacle and target moves, recording) are what the GUI
+    callbacks call; tests call them too.
+    """
+
+    def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 8080,
+                 output_dir="continuum-output", seed: Optional[int] = None, paused: bool = False,
+                 verbose: bool = False):
+        self.output_dir = Path(output_dir)
+        self.scenario_name = scenario.name
+        self.sim = Simulation(scenario, seed=seed)
+        self.dt = float(scenario.dt)
+        self.controls = Controls(settings_from_scenario(scenario, paused=paused))
+        self._applied: Settings = self.controls.settings
+        self.server = viser.ViserServer(host=host, port=port, label="continuum-app", verbose=verbose)
+        self.scene = SceneView(self.server, self.controls, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
+        names = builtin_names()
+        self.gui: Gui = build_gui(self.server, self, names, scenario.name)
+        self._next_uid = 0
+        self.obstacle_uids: List[int] = []
+        self._rebuild_world()
+
+        self.loop = LoopThread(self.dt, self._iteration, on_error=self._loop_error)
+        self.last_tick = None
+        self.ticks = 0
+        self.collision_ticks = 0
+        self.step_times: deque = deque(maxlen=200)
+        self.scene_times: deque = deque(maxlen=200)
+        self._history: deque = deque(maxlen=int(round(PLOT_WINDOW / self.dt)) + 1)
+        self._last_readout = 0.0
+        self._last_plot = 0.0
+        self._recording: Optional[_Recording] = None
+        self._savers: List[threading.Thread] = []
+        self._status_lines: deque = deque(maxlen=4)
+        self._screenshots_in_progress: set = set()
+        self._shot_lock = threading.Lock()
+        self.error: Optional[str] = None
+        self.last_recording: List[Path] = []
+        self._stopped = threading.Event()
+        self._stop_lock = threading.Lock()
+
+    # ---- life cycle -------------------------------------------------------------
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def host(self) -> str:
+        return self.server.get_host()
+
+    @property
+    def url(self) -> str:
+        host = self.host
+        if host in ("0.0.0.0", "::", ""):
+            host = "127.0.0.1"
+        return f"http://{host}:{self.port}"
+
+    def start(self) -> "App":
+        self.loop.start()
+        return self
+
+    @property
+    def stopped(self) -> threading.Event:
+        return self._stopped
+
+    def stop(self, timeout: float = 5.0) -> List[Path]:
+        """Stop the loop (joined), save a recording in progress, stop the server.
+        Returns the files of that recording (if any). Safe to call twice."""
+        with self._stop_lock:
+            if self._stopped.is_set():
+                return []
+            saved: List[Path] = []
+            self.loop.stop(timeout)
+            if self._recording is not None:
+                rec, self._recording = self._recording, None
+                try:
+                    saved = rec.save()
+                    log.info("recording saved: %s", ", ".join(map(str, saved)))
+                except Exception:
+                    log.exception("saving the recording failed")
+            for t in list(self._savers):
+                t.join(timeout)
+            self.server.stop()
+            self._stopped.set()
+            return saved
+
+    # ---- actions (any thread: they only write the snapshot) -------------------------
+    def set_param(self, **changes) -> Settings:
+        """Change settings: Q, R, c, eta, rho0, planner, sigma, dropout, paused,
+        show_tendons, show_arrows, show_shells. Applied by the loop at its next tick."""
+        return self.controls.update(**changes)
+
+    def paper_values(self) -> None:
+        """Restore Table I: Q 1e-10, R 2.5e-7, c 2, eta 2e-9, rho0 0.065."""
+        self.controls.update(**PAPER_VALUES)
+        for key, value in PAPER_VALUES.items():
+            self.gui.sliders[key].set(value)
+
+    def step_once(self) -> None:
+        """Pause and advance exactly one tick."""
+        self.controls.command("step")
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        """Restart at t = 0 with a new random initial estimate."""
+        self.controls.command("reset", seed=seed)
+
+    def load_scenario(self, name_or_path: str) -> None:
+        """Restart with another scenario (a built-in name or a file)."""
+        self.controls.command("load_scenario", name=name_or_path)
+
+    def add_obstacle(self, spec: Optional[ObstacleSpec] = None) -> None:
+        self.controls.command("add_obstacle", spec=spec or NEW_OBSTACLE)
+
+    def remove_obstacle(self, uid: int) -> None:
+        self.controls.command("remove_obstacle", uid=uid)
+
+    def set_obstacle_motion(self, uid: int, motion: str, velocity=None) -> None:
+        """'scripted', 'velocity' (with ``velocity`` m/s) or 'dragged' (held)."""
+        self.controls.command("obstacle_motion", uid=uid, motion=motion, velocity=velocity)
+
+    def move_obstacle(self, uid: int, position) -> None:
+        """Hold obstacle ``uid`` at ``position`` (m), as a drag of its gizmo does."""
+        self.controls.drag_obstacle(uid, position, "update")
+
+    def move_target(self, position) -> None:
+        """Send the tip to ``position`` (m), as a drag of the target gizmo does."""
+        self.controls.drag_target(position, "update")
+
+    def obstacle_position(self, uid: int):
+        """Where obstacle ``uid`` was drawn last (None if unknown)."""
+        node = self.scene.obstacles.get(uid)
+        return None if node is None else tuple(float(x) for x in node["gizmo"].position)
+
+    def start_recording(self) -> None:
+        self.controls.command("record_start")
+
+    def stop_recording(self) -> None:
+        self.controls.command("record_stop")
+
+    @property
+    def recording(self) -> bool:
+        return self._recording is not None
+
+    # ---- screenshots (viser's callback pool, never the loop thread) -------------------
+    def screenshot(self, client: viser.ClientHandle, timeout: float = 20.0) -> Path:
+        """Render ``client``'s view, save it as a PNG under --output-dir and offer
+        it to that browser. Raises TimeoutError / RuntimeError if the browser
+        does not deliver (closed, hung)."""
+        if threading.current_thread() is self.loop:
+            raise RuntimeError("screenshot() must not run on the loop thread")
+        import imageio.v3 as iio
+
+        height = int(client.camera.image_height) or 720
+        width = int(client.camera.image_width) or 1280
+        image = client.get_render(height, width, transport_format="png", timeout=timeout)
+        buf = io.BytesIO()
+        iio.imwrite(buf, image, extension=".png")
+        data = buf.getvalue()
+        self.output_dir.mkdir(parents=True, exist_ok=True)
+        path = self.output_dir / f"screenshot-{_stamp()}.png"
+        path.write_bytes(data)
+        try:
+            client.send_file_download(path.name, data)
+        except Exception:  # the browser left after rendering: the file is saved anyway
+            log.warning("could not offer %s to client %s", path.name, client.client_id)
+        return path
+
+    def screenshot_for(self, client: viser.ClientHandle) -> Optional[Path]:
+        """The Screenshot button: one at a time per browser, failures reported
+        (a browser closing mid-screenshot is just logged)."""
+        with self._shot_lock:
+            if client.client_id in self._screenshots_in_progress:
+                return None
+            self._screenshots_in_progress.add(client.client_id)
+        t0 = time.monotonic()
+        try:
+            path = self.screenshot(client)
+        except Exception as exc:
+            log.warning("screenshot for client %s failed: %s", client.client_id, exc)
+            self._status(f"screenshot failed: {exc}")
+            return None
+        finally:
+            with self._shot_lock:
+                self._screenshots_in_progress.discard(client.client_id)
+        self._status(f"screenshot saved: `{path}` ({time.monotonic() - t0:.1f} s)")
+        return path
+
+    # ---- the loop thread --------------------------------------------------------------
+    def _status(self, line: str) -> None:
+        self._status_lines.append(line)
+        try:
+            self.gui.show_status("\n\n".join(self._status_lines))
+        except Exception:
+            pass
+
+    def _report(self, where: str, exc: BaseException) -> None:
+        """Log a failed user change / tick and show it in the GUI."""
+        text = f"{type(exc).__name__}: {exc}"
+        log.warning("%s: %s", where, text)
+        self._status(f"⚠ {where}: {text}")
+
+    def _loop_error(self, exc: BaseException) -> None:
+        """Something in an iteration outside the tick failed: show it and pause."""
+        self._pause_with_error("loop iteration", exc)
+
+    def _pause_with_error(self, where: str, exc: BaseException) -> None:
+        self.error = f"{type(exc).__name__}: {exc}"
+        k = self.sim.k
+        self.controls.update(paused=True)
+        self._applied = dataclasses.replace(self._applied, paused=True)
+        try:
+            self.gui.show_error(f"**{where} failed at t = {k * self.dt:.3f} s** (paused):\n\n"
+                                f"`{self.error}`\n\nChange what caused it and un-pause to go on.")
+            self.gui.pause.value = True
+        except Exception:
+            log.exception("could not show the error in the GUI")
+
+    def _new_uid(self) -> int:
+        self._next_uid += 1
+        return self._next_uid
+
+    def _rebuild_world(self) -> None:
+        """After a reset or a new scenario: fresh obstacle gizmos and target."""
+        sim = self.sim
+        self.obstacle_uids = [self._new_uid() for _ in sim.obstacles]
+        self.scene.set_obstacles(self.obstacle_uids, [tr.position for tr in sim.obstacles],
+                                 [tr.spec.radius for tr in sim.obstacles])
+        target, _ = sim.current_target()
+        has_target = sim.scenario.target is not None and (
+            sim.scenario.target.position is not None or sim.scenario.target.circle is not None)
+        self.scene.set_target(target, visible=has_target)
+        self.scene.reset_trail()
+        self.gui.sync_obstacles(self.obstacle_uids, self.obstacle_uids[0] if self.obstacle_uids else None)
+
+    def _apply_settings(self, s: Settings) -> None:
+        a, sim = self._applied, self.sim
+        try:
+            est = {k: getattr(s, k) for k in ("Q", "R") if getattr(s, k) != getattr(a, k)}
+            if est:
+                sim.set_estimator(**est)
+        except ValueError as exc:
+            self._report("filter", exc)
+        try:
+            fld = {k: getattr(s, k) for k in ("c", "eta", "rho0") if getattr(s, k) != getattr(a, k)}
+            if fld:
+                sim.set_field(**fld)
+        except ValueError as exc:
+            self._report("field", exc)
+        try:
+            if s.planner != a.planner:
+                sim.set_planner(s.planner)
+        except ValueError as exc:
+            self._report("planner", exc)
+        try:
+            sen = {k: getattr(s, k) for k in ("sigma", "dropout") if getattr(s, k) != getattr(a, k)}
+            if sen:
+                sim.set_sensor(**sen)
+        except ValueError as exc:
+            self._report("sensor", exc)
+        if a.paused and not s.paused:
+            self.error = None
+            self.gui.show_error(None)
+        self._applied = s
+
+    def _index(self, uid: int) -> Optional[int]:
+        try:
+            return self.obstacle_uids.index(uid)
+        except ValueError:
+            return None
+
+    def _run_command(self, cmd) -> bool:
+        """Apply one command; True if the simulation should advance one tick now."""
+        sim, args = self.sim, cmd.args
+        if cmd.name == "step":
+            if not self._applied.paused:
+                self.controls.update(paused=True)
+                self._applied = dataclasses.replace(self._applied, paused=True)
+                self.gui.pause.value = True
+            return True
+        if cmd.name == "reset":
+            seed = args.get("seed")
+            sim.reset(seed=secrets.randbits(31) if seed is None else seed)
+            self._after_restart()
+            self._status(f"reset: new random initial estimate (seed {sim.seed})")
+        elif cmd.name == "load_scenario":
+            scenario = load_scenario(args["name"])
+            sim.reset(scenario=scenario)
+            self.scenario_name = scenario.name
+            if scenario.dt != self.dt:
+                self.dt = float(scenario.dt)
+                self.loop.set_period(self.dt)
+                self._history = deque(maxlen=int(round(PLOT_WINDOW / self.dt)) + 1)
+            keep = self.controls.settings
+            s = settings_from_scenario(scenario, paused=keep.paused, show_tendons=keep.show_tendons,
+                                       show_arrows=keep.show_arrows, show_shells=keep.show_shells)
+            self.controls.replace_settings(s)
+            self._applied = s
+            self.gui.sync_settings(s)
+            self._after_restart()
+            self._status(f"loaded scenario **{scenario.name}**")
+        elif cmd.name == "add_obstacle":
+            i = sim.add_obstacle(args["spec"])
+            uid = self._new_uid()
+            self.obstacle_uids.append(uid)
+            tr = sim.obstacles[i]
+            self.scene.set_obstacles(self.obstacle_uids, [t.position for t in sim.obstacles],
+                                     [t.spec.radius for t in sim.obstacles])
+            self.gui.sync_obstacles(self.obstacle_uids, uid)
+            self._status(f"added obstacle {uid} at {tuple(round(1000 * x) for x in tr.position)} mm")
+        elif cmd.name == "remove_obstacle":
+            i = self._index(args["uid"])
+            if i is not None:
+                sim.remove_obstacle(i)
+                del self.obstacle_uids[i]
+                self.scene.set_obstacles(self.obstacle_uids, [t.position for t in sim.obstacles],
+                                         [t.spec.radius for t in sim.obstacles])
+                self.gui.sync_obstacles(self.obstacle_uids, self.obstacle_uids[0] if self.obstacle_uids else None)
+        elif cmd.name == "obstacle_motion":
+            i = self._index(args["uid"])
+            if i is not None:
+                sim.set_obstacle_motion(i, args["motion"], args.get("velocity"))
+        elif cmd.name == "record_start":
+            if self._recording is None:
+                self.output_dir.mkdir(parents=True, exist_ok=True)
+                self._recording = _Recording(self.server, self.output_dir / f"session-{_stamp()}")
+                self.gui.show_recording(True)
+                self._status(f"recording to `{self._recording.base}.*`")
+        elif cmd.name == "record_stop":
+            if self._recording is not None:
+                rec, self._recording = self._recording, None
+                self.gui.show_recording(False)
+                self._status(f"saving `{rec.base}.*` ...")
+                saver = threading.Thread(target=self._save_recording, args=(rec,), name="continuum-saver", daemon=True)
+                self._savers.append(saver)
+                saver.start()
+        else:
+            raise ValueError(f"unknown command {cmd.name!r}")
+        return False
+
+    def _after_restart(self) -> None:
+        self._rebuild_world()
+        self._history.clear()
+        self.collision_ticks = 0
+        self.error = None
+        self.gui.show_error(None)
+
+    def _save_recording(self, rec: _Recording) -> None:
+        try:
+            paths = rec.save()
+            self.last_recording = paths
+            self._status("saved " + ", ".join(f"`{p.name}`" for p in paths) + f" in `{rec.base.parent}`")
+        except Exception as exc:
+            log.exception("saving the recording failed")
+            self._report("recording", exc)
+        finally:
+            try:
+                self._savers.remove(threading.current_thread())
+            except ValueError:
+                pass
+
+    def _iteration(self) -> None:
+        """One period of the loop thread."""
+        snap = self.controls.take()
+        self._apply_settings(snap.settings)
+        advance = False
+        for cmd in snap.commands:
+            try:
+                advance = self._run_command(cmd) or advance
+            except Exception as exc:
+                self._report(cmd.name.replace("_", " "), exc)
+        for uid, pos in snap.obstacle_poses.items():
+            i = self._index(uid)
+            if i is not None:
+                try:
+                    self.sim.set_obstacle_position(i, pos)
+                except ValueError as exc:
+                    self._report("obstacle", exc)
+        if snap.target_pose is not None:
+            try:
+                self.sim.set_target(snap.target_pose)
+            except ValueError as exc:
+                self._report("target", exc)
+
+        if advance or not self._applied.paused:
+            t0 = time.perf_counter()
+            try:
+                tick = self.sim.step()
+            except Exception as exc:
+                log.error("tick at t = %.3f s failed:\n%s", self.sim.t, traceback.format_exc())
+                self._pause_with_error("tick", exc)
+                tick = None
+            t1 = time.perf_counter()
+            if tick is not None:
+                self.step_times.append(t1 - t0)
+                self._show_tick(tick, snap)
+                self.scene_times.append(time.perf_counter() - t1)
+        now = time.monotonic()
+        if now - self._last_readout >= READOUT_PERIOD:
+            self._last_readout = now
+            self.gui.show_readouts(self._readout_text())
+
+    def _show_tick(self, tick, snap) -> None:
+        self.last_tick = tick
+        self.ticks += 1
+        self.collision_ticks += bool(tick.collision)
+        self._history.append((tick.t, 1000.0 * viz.tip_error(tick),
+                              np.nan if tick.clearance_true is None else 1000.0 * tick.clearance_true,
+                              tuple(1000.0 * tick.q_true), tuple(1000.0 * tick.q_est)))
+        with self.server.atomic():
+            self.scene.update(tick, self.obstacle_uids, self.sim.scenario.field.psp, snap.settings, snap.dragging)
+            if self._recording is not None:
+                self._recording.tick(tick, self.dt)
+        now = time.monotonic()
+        if now - self._last_plot >= PLOT_PERIOD and len(self._history) >= 2:
+            self._last_plot = now
+            h = list(self._history)[::2]
+            t = np.array([r[0] for r in h])
+            qt = np.array([r[3] for r in h]).T
+            qe = np.array([r[4] for r in h]).T
+            self.gui.show_plots(t, np.array([r[1] for r in h]), np.array([r[2] for r in h]), tuple(qt), tuple(qe))
+
+    def _readout_text(self) -> str:
+        rate, mean, worst, late = self.loop.stats()
+        step_ms = 1000.0 * (sum(self.step_times) / len(self.step_times)) if self.step_times else 0.0
+        scene_ms = 1000.0 * (sum(self.scene_times) / len(self.scene_times)) if self.scene_times else 0.0
+        lines = [f"**{self.scenario_name}** · planner `{self._applied.planner}` · "
+                 f"{'paused' if self._applied.paused else 'running'}",
+                 "",
+                 "| | |", "|---|---|",
+                 f"| loop | {rate:.1f} Hz (target {1 / self.dt:.0f}) |",
+                 f"| tick time | step {step_ms:.2f} ms, scene {scene_ms:.2f} ms, worst {1000 * worst:.1f} ms |",
+                 f"| late ticks | {late} |"]
+        tick = self.last_tick
+        if tick is not None:
+            nis = "–" if tick.windowed_nis is None else f"{tick.windowed_nis:.2f}"
+            clear = "–" if tick.clearance_true is None else f"{1000 * tick.clearance_true:.1f} mm"
+            lines += [
+                f"| t | {tick.t:.2f} s |",
+                f"| tip estimation error | {1000 * viz.tip_error(tick):.3f} mm (σ {1000 * tick.tip_sigma:.3f} mm) |",
+                f"| NIS (windowed) | {nis} {'· converged' if tick.converged else '· not converged'} |",
+                f"| clearance | {clear} |",
+                f"| collisions | {'**NOW** · ' if tick.collision else ''}{self.collision_ticks} ticks |",
+                f"| observability cond | {tick.observability_cond:.1f} |",
+                "| tendons true (mm) | " + ", ".join(f"{1000 * x:.2f}" for x in tick.q_true) + " |",
+                "| tendons est. (mm) | " + ", ".join(f"{1000 * x:.2f}" for x in tick.q_est) + " |",
+                "| speeds (mm/s) | " + ", ".join(f"{1000 * x:+.2f}" for x in tick.u)
+                + (" (saturated)" if tick.saturated else "") + " |",
+                f"| planner | {tick.plan.status} |",
+            ]
+            for uid, tr in zip(self.obstacle_uids, self.sim.obstacles):
+                lines.append(f"| obstacle {uid} | {tr.motion}, ("
+                             + ", ".join(f"{1000 * x:.0f}" for x in tr.position) + ") mm |")
+        if self._recording is not None:
+            lines.append(f"| recording | {self._recording.ticks * self.dt:.1f} s |")
+        return "\n".join(lines)

@@ -1,0 +1,150 @@
+"""The shared snapshot between the GUI callbacks and the loop thread.
+
+viser runs plain-``def`` callbacks on a thread pool, concurrently with the
+loop. Callbacks only *write* here (under one lock); once per tick the loop
+takes one consistent copy with :meth:`Controls.take` and applies it to the
+simulation. Nothing here touches the simulation or the scene.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Tuple
+
+from continuum.params import Scenario
+
+__all__ = ["Settings", "Command", "Snapshot", "Controls", "PAPER_VALUES", "settings_from_scenario"]
+
+#: Table I of the paper: the "paper values" button restores these.
+PAPER_VALUES = {"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065}
+
+
+def _scalar(cov) -> float:
+    """The GUI edits covariances as scalars (times I): a 3x3 shows its first
+    diagonal entry."""
+    if isinstance(cov, (int, float)):
+        return float(cov)
+    return float(cov[0][0])
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything the GUI sets continuously (values, not actions)."""
+
+    Q: float
+    R: float
+    c: float
+    eta: float
+    rho0: float
+    planner: str
+    sigma: float
+    dropout: float
+    paused: bool = False
+    show_tendons: bool = True
+    show_arrows: bool = True
+    show_shells: bool = True
+
+
+def settings_from_scenario(sc: Scenario, paused: bool = False, **view) -> Settings:
+    return Settings(
+        Q=_scalar(sc.estimator.Q), R=_scalar(sc.estimator.R), c=float(sc.field.c), eta=float(sc.field.eta),
+        rho0=float(sc.field.rho0), planner=sc.planner, sigma=float(sc.sensor.sigma),
+        dropout=float(sc.sensor.dropout), paused=paused, **view,
+    )
+
+
+@dataclass(frozen=True)
+class Command:
+    """A one-off action for the loop: ``step``, ``reset``, ``load_scenario``
+    (name), ``add_obstacle``, ``remove_obstacle`` (uid), ``obstacle_motion``
+    (uid, motion, velocity), ``record_start``, ``record_stop``."""
+
+    name: str
+    args: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One consistent copy taken by the loop."""
+
+    settings: Settings
+    commands: Tuple[Command, ...]
+    obstacle_poses: Dict[int, Tuple[float, float, float]]
+    """New dragged positions since the last take, by obstacle uid."""
+    target_pose: Optional[Tuple[float, float, float]]
+    """A new dragged target position since the last take."""
+    dragging: frozenset
+    """Gizmo names being dragged right now (the loop must not move them)."""
+
+
+class Controls:
+    """Lock-protected writes from callbacks; one :meth:`take` per tick."""
+
+    def __init__(self, settings: Settings):
+        self._lock = threading.Lock()
+        self._settings = settings
+        self._commands: List[Command] = []
+        self._obstacle_poses: Dict[int, Tuple[float, float, float]] = {}
+        self._target_pose: Optional[Tuple[float, float, float]] = None
+        self._dragging: Dict[str, int] = {}
+
+    # ---- writes (any thread) ---------------------------------------------------
+    def update(self, **changes) -> Settings:
+        """Change some settings (e.g. ``update(Q=1e-9)``); returns the new ones."""
+        with self._lock:
+            self._settings = dataclasses.replace(self._settings, **changes)
+            return self._settings
+
+    def replace_settings(self, settings: Settings) -> None:
+        with self._lock:
+            self._settings = settings
+
+    def command(self, name: str, **args) -> None:
+        with self._lock:
+            self._commands.append(Command(name, dict(args)))
+
+    def drag_obstacle(self, uid: int, position, phase: str = "update") -> None:
+        self._drag(f"obstacle/{uid}", phase)
+        with self._lock:
+            self._obstacle_poses[uid] = tuple(float(x) for x in position)
+
+    def drag_target(self, position, phase: str = "update") -> None:
+        self._drag("target", phase)
+        with self._lock:
+            self._target_pose = tuple(float(x) for x in position)
+
+    def _drag(self, name: str, phase: str) -> None:
+        # counts, so that two browsers dragging the same gizmo both hold it
+        with self._lock:
+            if phase == "start":
+                self._dragging[name] = self._dragging.get(name, 0) + 1
+            elif phase == "end":
+                n = self._dragging.get(name, 0) - 1
+                if n > 0:
+                    self._dragging[name] = n
+                else:
+                    self._dragging.pop(name, None)
+
+    # ---- reads -----------------------------------------------------------------
+    @property
+    def settings(self) -> Settings:
+        with self._lock:
+            return self._settings
+
+    def take(self) -> Snapshot:
+        """The loop's consistent copy: current settings, the pending commands
+        and poses (which are consumed), and which gizmos are held."""
+        with self._lock:
+            snap = Snapshot(
+                settings=self._settings,
+                commands=tuple(self._commands),
+                obstacle_poses=dict(self._obstacle_poses),
+                target_pose=self._target_pose,
+                dragging=frozenset(self._dragging),
+            )
+            self._commands.clear()
+            self._obstacle_poses.clear()
+            self._target_pose = None
+        return snap

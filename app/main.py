@@ -1,0 +1,103 @@
+"""``continuum-app``: the browser app (also ``python -m app``).
+
+    continuum-app [--host 127.0.0.1] [--port 8080] [--scenario NAME|FILE] [--output-dir DIR]
+
+Serves the live estimate/plan loop in viser and prints the URL actually
+served (viser moves to the next free port when the port is taken). Ctrl-C
+ends it: the loop thread is stopped and joined, a recording in progress is
+saved, the server is stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from typing import Optional, Sequence
+
+__all__ = ["main", "parse_args", "DEFAULT_SCENARIO"]
+
+#: An obstacle crossing the middle of the body, with a target (Fig. 8a).
+DEFAULT_SCENARIO = "obstacle-mid-x"
+
+
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="continuum-app",
+        description="Browser app: drag obstacles and the target, tune the gains live, watch the EKF "
+                    "estimate against the truth, take screenshots and record sessions.")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="interface to serve on (default 127.0.0.1; 0.0.0.0 opens the app to every network)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help=f"built-in scenario name or TOML file (default {DEFAULT_SCENARIO})")
+    p.add_argument("--output-dir", default="continuum-output",
+                   help="where screenshots and recordings go (default ./continuum-output)")
+    p.add_argument("--paused", action="store_true", help="start paused")
+    p.add_argument("--verbose", action="store_true", help="log more (and show viser's own banner)")
+    return p.parse_args(argv)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from continuum.scenarios import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except (ScenarioError, OSError, ValueError) as exc:
+        print(f"continuum-app: {exc}", file=sys.stderr)
+        return 2
+    if not (0 <= args.port <= 65535):
+        print(f"continuum-app: --port must be 0-65535; got {args.port}", file=sys.stderr)
+        return 2
+    try:
+        from pathlib import Path
+
+        out = Path(args.output_dir)
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"continuum-app: cannot use --output-dir {args.output_dir!r}: {exc}", file=sys.stderr)
+        return 2
+
+    from .application import App
+
+    try:
+        app = App(scenario, host=args.host, port=args.port, output_dir=out, paused=args.paused,
+                  verbose=args.verbose)
+    except OSError as exc:
+        print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
+        return 2
+    app.start()
+    print(f"continuum-app: scenario {scenario.name!r} at {app.url}  (Ctrl-C to stop)", flush=True)
+    if args.host in ("0.0.0.0", "::"):
+        print(f"continuum-app: listening on every interface ({args.host}), port {app.port}", flush=True)
+
+    done = threading.Event()
+
+    def on_signal(signum, frame):  # SIGINT / SIGTERM: end the wait below
+        done.set()
+
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        while not done.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+        print("continuum-app: stopping ...", flush=True)
+        saved = app.stop()
+        for path in saved:
+            print(f"continuum-app: saved {path}", flush=True)
+        print("continuum-app: stopped", flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
