@@ -33,7 +33,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Optional, Tuple, Union
 
-from .estimation import as_covariance
 from .params import (
     PLANNERS,
     CircleTarget,
@@ -185,7 +184,8 @@ def _check_keys(src, prefix: str, table: Mapping[str, Any], allowed) -> None:
             continue
         key = f"{prefix}.{name}" if prefix else name
         is_table = isinstance(table[name], (dict, list)) and not prefix
-        close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
+        by_case = [a for a in allowed if a.lower() == name.lower()]
+        close = by_case or difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
         if close:
             hint = f"did you mean {close[0]!r}?"
         else:
@@ -208,6 +208,8 @@ def _covariance(src, key, value):
         matrix = tuple(tuple(_real(src, f"{key}[{i}][{j}]", v) for j, v in enumerate(row)) for i, row in enumerate(value))
     else:
         raise ScenarioError(src, key, f"must be a number (times I) or a 3x3 array of numbers; got {_show(value)} ({_kind(value)})")
+    from .estimation import as_covariance  # lazily: it imports filterpy (~1 s)
+
     try:
         as_covariance(matrix, key)
     except ValueError as exc:
