@@ -14,8 +14,9 @@ writes ``timeseries.csv``, ``timeseries.npz``, the PNG figures and
 
 Exit status: 0 on success, 2 for any mistake in the command line or the
 scenario (one line on stderr: ``continuum-sim: error: <file>: <key>: <problem>``),
-1 when the run itself cannot go on (e.g. a planner that is not available),
-130 on Ctrl-C.
+1 when the run itself cannot go on (a planner that is not available, a
+numerical failure inside the loop: one line too; set ``CONTINUUM_SIM_TRACEBACK=1``
+for the traceback), 130 on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -42,6 +44,10 @@ PROGRESS_TTY_EVERY_S = 0.2
 
 class UsageError(Exception):
     """A command-line mistake: exit status 2 with one line."""
+
+
+class RunError(Exception):
+    """The run itself failed (exit status 1, one line)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -200,6 +206,13 @@ def _cmd_run(args, out) -> int:
     try:
         for _ in range(steps):
             on_tick(sim.step())
+    except (KeyboardInterrupt, NotImplementedError):
+        raise
+    except Exception as exc:  # a numerical failure inside the loop: one line, not a traceback
+        if os.environ.get("CONTINUUM_SIM_TRACEBACK"):
+            raise
+        raise RunError(f"{args.scenario}: the simulation failed at t = {sim.t:.3f} s: "
+                       f"{type(exc).__name__}: {exc} (set CONTINUUM_SIM_TRACEBACK=1 for the traceback)") from None
     finally:
         progress.close()
     wall_s = time.perf_counter() - start
@@ -249,6 +262,8 @@ def main(argv: Optional[Sequence[str]] = None, stdout=None, stderr=None) -> int:
         return fail(str(exc))
     except scenarios.ScenarioError as exc:
         return fail(str(exc))
+    except RunError as exc:
+        return fail(str(exc), status=1)
     except NotImplementedError as exc:
         return fail(f"cannot run: {exc}", status=1)
     except KeyboardInterrupt:

@@ -133,7 +133,7 @@ def plot_clearance(arrays: Dict[str, np.ndarray], scenario) -> Figure:
         ax.annotate(f"min {h[i]:.2f} mm at t = {t[i]:.2f} s", xy=(t[i], h[i]), xytext=(10, 20),
                     textcoords="offset points", fontsize=9, arrowprops=dict(arrowstyle="->", lw=0.8))
         ax.set_title(f"{n} collision tick{'s' if n != 1 else ''} of {t.size}", fontsize=10)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="best", fontsize=8)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("clearance (mm)")
     ax.grid(alpha=0.3)

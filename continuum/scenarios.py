@@ -55,6 +55,7 @@ __all__ = [
     "ScenarioError",
     "BUILTIN_NAMES",
     "MAX_STEPS",
+    "COVARIANCE_RANGE",
     "builtin_names",
     "builtin_path",
     "describe",
@@ -70,6 +71,10 @@ BUILTIN_NAMES: Tuple[str, ...] = ("zero-input", "circle", "obstacle-tip", "obsta
 
 #: Longest run a scenario may ask for, in ticks (duration / dt).
 MAX_STEPS = 10_000_000
+
+#: Covariance eigenvalues a file may give, m^2: beyond these the filter's
+#: arithmetic overflows or underflows (P0 = 1e300 crashes the EKF's S inverse).
+COVARIANCE_RANGE = (1e-24, 1.0)
 
 #: Table I of the paper (the ``paper`` preset).
 PAPER_TABLE_I = {"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065}
@@ -211,12 +216,19 @@ def _covariance(src, key, value):
     from .estimation import as_covariance  # lazily: it imports filterpy (~1 s)
 
     try:
-        as_covariance(matrix, key)
+        arr = as_covariance(matrix, key)
     except ValueError as exc:
         msg = str(exc)
         if msg.startswith(key + " "):
             msg = msg[len(key) + 1:]
         raise ScenarioError(src, key, msg) from None
+    import numpy as np
+
+    eig = np.linalg.eigvalsh(arr)
+    lo, hi = COVARIANCE_RANGE
+    if eig[0] < lo or eig[-1] > hi:
+        raise ScenarioError(src, key, f"eigenvalues must lie in [{lo:g}, {hi:g}] m^2 (a std from 1e-12 m to 1 m); "
+                                      f"got {eig[0]:.3g} .. {eig[-1]:.3g}")
     return matrix
 
 

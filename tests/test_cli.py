@@ -131,3 +131,17 @@ def test_console_script_and_module_agree(tmp_path):
     assert proc.stderr == ""
     s = json.loads(proc.stdout)
     assert s["steps"] == 20 and s["scenario"] == "zero-input"
+
+
+def test_a_failure_inside_the_loop_is_one_line(monkeypatch):
+    from continuum import simulation
+
+    def broken(self):
+        raise ValueError("array must not contain infs or NaNs")
+
+    monkeypatch.setattr(simulation.Simulation, "step", broken)
+    monkeypatch.delenv("CONTINUUM_SIM_TRACEBACK", raising=False)
+    status, out, err = run_cli("run", "zero-input", "--json")
+    assert status == 1 and out == ""
+    assert err.splitlines() == ["continuum-sim: error: zero-input: the simulation failed at t = 0.000 s: ValueError: "
+                                "array must not contain infs or NaNs (set CONTINUUM_SIM_TRACEBACK=1 for the traceback)"]
