@@ -154,3 +154,9 @@ class SafetyParams:
     sigma_gate: float = 0.002
     """The estimate counts as converged once the tip position std from P is
     below this (and the windowed NIS is plausible), m."""
+    uncertainty_k: float = 2.0
+    """Std multiplier of the barrier's uncertainty margin: each constrained
+    body point keeps k sqrt(n^T J P J^T n) more clearance (P from the EKF)."""
+    lookahead: float = 2.0
+    """Look-ahead of the cone barrier in front of a moving obstacle, s: the
+    cone's apex is |v| lookahead ahead of the inflated sphere (0 disables)."""

@@ -1,0 +1,197 @@
+"""Random obstacle crossings: a reusable test bed for the planners.
+
+A *crossing* is one spherical obstacle (radius 5 mm) moving at constant
+velocity on a horizontal straight line past the arm while the tip holds a
+fixed, reachable target. Its parameters (all drawn uniformly by
+:func:`random_crossings`):
+
+- ``xi`` in [0.3, 1]: the height of the crossing, as the backbone point
+  p(q_target, xi) of the arm resting at the target (q_target from
+  :func:`target_tendons`);
+- ``heading`` in [0, 2 pi): the horizontal direction of travel
+  e = (cos heading, sin heading, 0);
+- ``offset`` in [0, 15] mm: the perpendicular distance from that backbone
+  point to the line of travel (0 = head-on through the backbone; 17 mm = the
+  two surfaces just touch), on a random side;
+- ``speed`` in [4, 12] mm/s.
+
+The obstacle starts on its line far enough back that its surface is more than
+``start_clearance`` (60 mm) from the body both in the arm's initial straight
+pose and at the target pose, so the EKF has converged (about 1 s) before it
+comes near; the run lasts until it is ``pass_distance`` beyond the crossing
+point plus ``settle`` seconds for the tip to come back.
+
+Everything else is the default :class:`~continuum.params.Scenario`: the EKF's
+initial estimate drawn from N(q0, P0) ("random"), sensor sigma 1e-4 m,
+planner ``safe``.
+
+Not every crossing can be avoided by a 3-tendon arm: near the base the body
+barely moves sideways (the lateral reach shrinks like xi^2), so a head-on
+crossing at xi = 0.3 needs a curvature beyond the tendon-length limits.
+:func:`best_static_clearance` measures what the best single pose inside the
+tendon-length box could keep from the whole path; ``feasible_only=True`` draws
+again until it is at least ``margin``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import List, Optional, Sequence
+
+import numpy as np
+
+from . import kinematics
+from .params import ObstacleSpec, RobotParams, Scenario, TargetSpec
+
+__all__ = [
+    "CROSSING_TARGET",
+    "Crossing",
+    "target_tendons",
+    "crossing_scenario",
+    "random_crossings",
+    "best_static_clearance",
+]
+
+#: The fixed target of the crossings (the built-in obstacle scenarios' target), m.
+CROSSING_TARGET = (0.01, 0.01, 0.097)
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """The parameters of one crossing (see the module docstring)."""
+
+    xi: float
+    heading: float
+    """rad."""
+    offset: float
+    """m, >= 0."""
+    side: int
+    """+1: the line passes on the z x e side of the backbone point (left of the
+    heading, seen from above); -1: on the right."""
+    speed: float
+    """m/s."""
+    radius: float = 0.005
+    """Obstacle radius, m."""
+
+
+def target_tendons(target=CROSSING_TARGET, robot: Optional[RobotParams] = None, iterations: int = 30):
+    """Tendon lengths whose tip is at ``target`` (Newton on eq. (5), from q0).
+
+    Raises ValueError if the target is not reached to 1e-9 m inside the
+    tendon-length limits."""
+    robot = robot or RobotParams()
+    target = np.asarray(target, dtype=float)
+    q = np.array(robot.q0, dtype=float)
+    for _ in range(iterations):
+        err = kinematics.position(q, 1.0, robot.d) - target
+        if float(np.linalg.norm(err)) < 1e-12:
+            break
+        q = q - np.linalg.solve(kinematics.jacobian(q, 1.0, robot.d), err)
+    err = float(np.linalg.norm(kinematics.position(q, 1.0, robot.d) - target))
+    if err > 1e-9 or np.any(q < robot.q_min) or np.any(q > robot.q_max):
+        raise ValueError(f"target {target.tolist()} is not reachable inside the tendon limits (residual {err:.3g} m)")
+    return q
+
+
+def _segment_distance(points, a, b):
+    """Distance from points (..., 3) to the segment a-b."""
+    ab = b - a
+    t = np.clip(np.einsum("...i,i->...", points - a, ab) / float(ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[..., None] * ab), axis=-1)
+
+
+def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = None,
+                      target=CROSSING_TARGET, robot: Optional[RobotParams] = None,
+                      start_clearance: float = 0.06, pass_distance: float = 0.06, settle: float = 5.0,
+                      planner: str = "safe") -> Scenario:
+    """The :class:`Scenario` of one crossing.
+
+    The line of travel passes through p(q_target, xi) + side * offset * n with
+    n = z x e (horizontal, perpendicular to the heading e). The obstacle starts
+    a distance D back along the line, D the smallest multiple of 5 mm from
+    60 mm up for which its surface is more than ``start_clearance`` from the
+    body in the straight initial pose and at the target pose. Duration: until
+    it is ``pass_distance`` past the crossing point, plus ``settle`` s.
+    """
+    robot = robot or RobotParams()
+    q_t = target_tendons(target, robot)
+    e = np.array([math.cos(crossing.heading), math.sin(crossing.heading), 0.0])
+    n = np.cross([0.0, 0.0, 1.0], e)
+    p_cross = kinematics.position(q_t, float(crossing.xi), robot.d) + crossing.side * crossing.offset * n
+    xi = np.linspace(0.0, 1.0, 101)
+    bodies = np.concatenate([kinematics.position(np.array(robot.q0, dtype=float), xi, robot.d),
+                             kinematics.position(q_t, xi, robot.d)])
+    D = 0.06
+    while True:
+        start = p_cross - D * e
+        clear = float(np.min(np.linalg.norm(bodies - start, axis=-1))) - robot.radius - crossing.radius
+        if clear > start_clearance:
+            break
+        D += 0.005
+    duration = (D + pass_distance) / crossing.speed + settle
+    desc = (f"crossing: xi {crossing.xi:.3f}, heading {math.degrees(crossing.heading):.1f} deg, "
+            f"offset {crossing.side * crossing.offset * 1e3:+.1f} mm, speed {crossing.speed * 1e3:.1f} mm/s")
+    return Scenario(
+        name=name or "crossing",
+        description=desc,
+        duration=round(duration, 3),
+        seed=int(seed),
+        planner=planner,
+        robot=robot,
+        target=TargetSpec(position=tuple(float(v) for v in target)),
+        obstacles=(ObstacleSpec(radius=crossing.radius, position=tuple(float(v) for v in start),
+                                velocity=tuple(float(v) for v in crossing.speed * e)),),
+    )
+
+
+def best_static_clearance(scenario: Scenario, steps: int = 17) -> float:
+    """The largest clearance any single pose in the tendon-length box keeps from
+    the obstacle's whole path (its segment from the start to the end of the
+    run), m: a grid of ``steps``^3 tendon lengths (2.5 mm apart for 17), 33
+    backbone points each. (A Nelder-Mead refinement of the best grid poses
+    changed none of 200 verdicts, so it is not done.)
+
+    Negative: no pose clears the path, so the crossing can only be survived,
+    if at all, by getting out of the way and back in time. Obstacles with
+    constant velocity only (the crossings' kind)."""
+    robot = scenario.robot
+    obs = scenario.obstacles[0]
+    a = np.asarray(obs.position, dtype=float)
+    b = a + np.asarray(obs.velocity, dtype=float) * scenario.duration
+    g = np.linspace(robot.q_min, robot.q_max, steps)
+    Q = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    xi = np.linspace(0.0, 1.0, 33)
+    pts = kinematics.position(Q, xi, robot.d)  # (B, 33, 3)
+    clear = np.min(_segment_distance(pts, a, b), axis=-1) - robot.radius - obs.radius
+    return float(np.max(clear))
+
+
+def random_crossings(seed: int, n: int = 32, *, xi_range: Sequence[float] = (0.3, 1.0),
+                     offset_range: Sequence[float] = (0.0, 0.015), speed_range: Sequence[float] = (0.004, 0.012),
+                     radius: float = 0.005, feasible_only: bool = False, margin: float = 0.0015,
+                     robot: Optional[RobotParams] = None, planner: str = "safe") -> List[Scenario]:
+    """``n`` random crossings (module docstring), reproducible from ``seed``.
+
+    Each scenario's own ``seed`` (the EKF's initial estimate, the sensor noise)
+    is drawn from the same generator. With ``feasible_only`` a crossing whose
+    :func:`best_static_clearance` is below ``margin`` is drawn again (the
+    number of redraws is not bounded by n; each draw is independent).
+    """
+    rng = np.random.default_rng(seed)
+    out: List[Scenario] = []
+    while len(out) < n:
+        c = Crossing(
+            xi=float(rng.uniform(*xi_range)),
+            heading=float(rng.uniform(0.0, 2.0 * math.pi)),
+            offset=float(rng.uniform(*offset_range)),
+            side=int(rng.choice([-1, 1])),
+            speed=float(rng.uniform(*speed_range)),
+            radius=radius,
+        )
+        run_seed = int(rng.integers(0, 2**31 - 1))
+        sc = crossing_scenario(c, seed=run_seed, name=f"crossing-{seed}-{len(out)}", robot=robot, planner=planner)
+        if feasible_only and best_static_clearance(sc) < margin:
+            continue
+        out.append(sc)
+    return out
