@@ -176,7 +176,7 @@ def _prepare_out(out_dir: Optional[str]) -> Optional[Path]:
     return path
 
 
-def _cmd_run(args, out) -> int:
+def _cmd_run(args, out, err) -> int:
     scenario = scenarios.load_scenario(args.scenario)
     if args.paper:
         scenario = scenarios.paper_preset(scenario)
@@ -193,7 +193,7 @@ def _cmd_run(args, out) -> int:
         from .recorder import Recorder
 
         recorder = Recorder()
-    progress = _Progress(steps)
+    progress = _Progress(steps, err)
     ticks: List = []
 
     def on_tick(tick):
@@ -257,7 +257,7 @@ def main(argv: Optional[Sequence[str]] = None, stdout=None, stderr=None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "list":
             return _cmd_list(out)
-        return _cmd_run(args, out)
+        return _cmd_run(args, out, err)
     except UsageError as exc:
         return fail(str(exc))
     except scenarios.ScenarioError as exc:

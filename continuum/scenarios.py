@@ -630,7 +630,9 @@ def _toml_value(value) -> str:
 def _toml_table(header: str, record) -> list:
     lines = [f"\n[{header}]"]
     for f in dataclasses.fields(record):
-        lines.append(f"{f.name} = {_toml_value(getattr(record, f.name))}")
+        value = getattr(record, f.name)
+        if value is not None:  # TOML has no null: an unset optional keeps its default
+            lines.append(f"{f.name} = {_toml_value(value)}")
     return lines
 
 

@@ -145,3 +145,19 @@ def test_a_failure_inside_the_loop_is_one_line(monkeypatch):
     assert status == 1 and out == ""
     assert err.splitlines() == ["continuum-sim: error: zero-input: the simulation failed at t = 0.000 s: ValueError: "
                                 "array must not contain infs or NaNs (set CONTINUUM_SIM_TRACEBACK=1 for the traceback)"]
+
+
+def test_progress_line_updates_in_place_on_a_terminal(monkeypatch):
+    from continuum import cli
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr(cli, "PROGRESS_TTY_EVERY_S", 0.0)
+    err = Terminal()
+    status = main(["run", "zero-input", "--duration", "0.25", "--json"], stdout=io.StringIO(), stderr=err)
+    assert status == 0
+    text = err.getvalue()
+    assert text.count("\r") == 10 and text.endswith("\n") and text.count("\n") == 1
+    assert "10/10 steps (100 %" in text
