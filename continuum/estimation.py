@@ -170,21 +170,12 @@ class TendonEKF:
         if not np.all(np.isfinite(z)):
             raise ValueError(f"z must be a finite tip position; got {z.ravel()}")
         x_prior, P_prior = ekf.x.copy(), ekf.P.copy()
-        ekf.update(z, self._hjacobian, self._hx)
-        # the innovation and its covariance at the prediction (eq. 22)
-        nu, S = ekf.y[:, 0].copy(), ekf.S.copy()
-        for _ in range(self.iterations - 1):
-            if not np.all(np.isfinite(ekf.x)) or np.max(np.abs(ekf.x - x_prior)) < self.tol:
-                break
-            x_i = ekf.x.copy()
-            H_i = self._hjacobian(x_i)
-            h_i = self._hx(x_i)
-            ekf.x, ekf.P = x_prior.copy(), P_prior.copy()
-            # the measurement linearised about x_i, evaluated at the prior
-            ekf.update(z, lambda x, H=H_i: H, lambda x, H=H_i, h=h_i, xi=x_i: h + H @ (x - xi))
-            if np.max(np.abs(ekf.x - x_i)) < self.tol:
-                break
-        if not (np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))):
+        try:
+            nu, S = self._update(z, x_prior, P_prior)
+            ok = np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P)) and np.all(np.isfinite(S))
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+            ok = False  # e.g. S singular or overflowing under absurd Q/R/P
+        if not ok:
             # never let a NaN into the state: keep the prediction instead
             ekf.x, ekf.P = x_prior, P_prior
             self.rejected_updates += 1
@@ -196,6 +187,26 @@ class TendonEKF:
         self.innovation = nu
         self.nis = float(nu @ np.linalg.solve(S, nu))
         self._nis_recent.append(self.nis)
+
+    def _update(self, z, x_prior, P_prior):
+        """The measurement update (eq. 22), iterated when ``iterations`` > 1.
+        Returns the innovation and its covariance at the prediction."""
+        ekf = self._ekf
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            ekf.update(z, self._hjacobian, self._hx)
+            nu, S = ekf.y[:, 0].copy(), ekf.S.copy()
+            for _ in range(self.iterations - 1):
+                if np.max(np.abs(ekf.x - x_prior)) < self.tol:
+                    break
+                x_i = ekf.x.copy()
+                H_i = self._hjacobian(x_i)
+                h_i = self._hx(x_i)
+                ekf.x, ekf.P = x_prior.copy(), P_prior.copy()
+                # the measurement linearised about x_i, evaluated at the prior
+                ekf.update(z, lambda x, H=H_i: H, lambda x, H=H_i, h=h_i, xi=x_i: h + H @ (x - xi))
+                if np.max(np.abs(ekf.x - x_i)) < self.tol:
+                    break
+        return nu, S
 
     def _hx(self, x):
         return kinematics.position(x[:, 0], 1.0, self.d).reshape(3, 1)

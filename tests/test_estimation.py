@@ -239,3 +239,11 @@ def test_paper_r_with_paper_noise_gives_small_nis():
     ticks = Simulation(zero_input(1, R=2.5e-7)).run()
     nis = np.array([k.nis for k in ticks[80:]])
     assert 0.06 < nis.mean() < 0.25
+
+
+@pytest.mark.parametrize("P0, R", [(1e300, 1e-8), (1e-4, 1e-300), (1e-300, 1e-300)])
+def test_absurd_covariances_never_put_nan_in_the_state(P0, R):
+    ekf = TendonEKF([0.1, 0.1, 0.1], P0, 1e-10, R, DT, D, iterations=5)
+    for k in range(5):
+        ekf.step([0.001, 0.0, -0.001], [0.001, 0.002, 0.099])
+        assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))
