@@ -582,7 +582,7 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     extras["slack"] = slack
     if A.shape[0] == 0:
         status = "ok: length limits"
-    elif slack > 1e-6:
+    elif slack > 1e-5:
         status = f"filtered: barrier relaxed by {slack * 1e3:.2f} mm/s"
     else:
         status = "filtered"
