@@ -236,7 +236,7 @@ class App:
         return self._recording is not None
 
     # ---- screenshots (viser's callback pool, never the loop thread) -------------------
-    def screenshot(self, client: viser.ClientHandle, timeout: float = 20.0) -> Path:
+    def screenshot(self, client: viser.ClientHandle, timeout: float = 30.0) -> Path:
         """Render ``client``'s view, save it as a PNG under --output-dir and offer
         it to that browser. Raises TimeoutError / RuntimeError if the browser
         does not deliver (closed, hung)."""
@@ -246,6 +246,9 @@ class App:
 
         height = int(client.camera.image_height) or 720
         width = int(client.camera.image_width) or 1280
+        # One request with a generous timeout: a software-rendered browser takes
+        # 1-3 s (much longer on a loaded machine), and re-asking would only
+        # queue more renders in it.
         image = client.get_render(height, width, transport_format="png", timeout=timeout)
         buf = io.BytesIO()
         iio.imwrite(buf, image, extension=".png")

@@ -28,13 +28,13 @@ SLIDER_RANGES = {
     "eta": ("eta", "", -11.0, -5.0),
     "rho0": ("rho0", "m", -3.0, -0.7),
     "c": ("c", "1/s", -1.0, 1.3),
-    "sigma": ("sensor sigma", "m", -6.0, -2.0),
+    "sigma": ("sigma", "m", -6.0, -2.0),
 }
 _STEP = 0.01
 
 
 def _fmt(value: float) -> str:
-    return f"{value:.2e}"
+    return f"{value:.1e}"
 
 
 class LogSlider:
@@ -67,7 +67,7 @@ class LogSlider:
 
     def _label(self) -> str:
         unit = f" {self.unit}" if self.unit else ""
-        return f"{self.name} = {_fmt(self.value)}{unit}"
+        return f"{self.name} {_fmt(self.value)}{unit}"
 
     def _position(self, value: float) -> float:
         x = math.log10(value) if value > 0 else self.lo

@@ -97,4 +97,8 @@ class LoopThread(threading.Thread):
             if end > deadline:
                 self.late_ticks += 1
                 deadline = end
-            self._stop_event.wait(max(0.0, deadline - self.clock()))
+            self._wait(max(0.0, deadline - self.clock()))
+
+    def _wait(self, seconds: float) -> None:
+        """Sleep until the next deadline (or until stopped)."""
+        self._stop_event.wait(seconds)

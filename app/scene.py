@@ -37,7 +37,8 @@ V_REP = (220, 40, 40)
 TENDON = (40, 40, 40)
 
 #: A view of the 10 cm arm, its target and an obstacle crossing its middle.
-INITIAL_CAMERA = {"position": (0.19, -0.21, 0.13), "look_at": (0.015, 0.0, 0.052), "up": (0.0, 0.0, 1.0)}
+INITIAL_CAMERA = {"position": (0.100, -0.240, 0.115), "look_at": (0.025, 0.0, 0.050), "up": (0.0, 0.0, 1.0),
+                  "fov": 0.96}
 
 N_POINTS = 24  # rings along the tube
 N_SIDES = 20  # vertices per ring
@@ -45,7 +46,7 @@ GHOST_SCALE = 1.2  # the ghost is drawn slightly fatter so it wraps the truth
 TRAIL = 30  # measured tips kept in the trail
 ARROW_SCALE = 4.0  # s: a 5 mm/s velocity is a 2 cm arrow
 ARROW_MAX = 0.05  # m
-GIZMO_SCALE = 0.035
+GIZMO_SCALE = 0.025
 
 
 class SceneView:
@@ -61,6 +62,7 @@ class SceneView:
         server.initial_camera.position = INITIAL_CAMERA["position"]
         server.initial_camera.look_at = INITIAL_CAMERA["look_at"]
         server.initial_camera.up = INITIAL_CAMERA["up"]
+        server.initial_camera.fov = INITIAL_CAMERA["fov"]
         server.initial_camera.near = 0.002
         server.initial_camera.far = 20.0
 
@@ -83,7 +85,7 @@ class SceneView:
         self.psp = None
         self._psp_colors_key = None
         self._ensure_psp(n_psp)
-        self.meas = scene.add_point_cloud("/sensor/tip", np.zeros((1, 3)), MEAS, point_size=0.0035,
+        self.meas = scene.add_point_cloud("/sensor/tip", np.zeros((1, 3)), MEAS, point_size=0.005,
                                           point_shape="circle", precision="float32")
         self.trail = scene.add_point_cloud("/sensor/trail", np.zeros((1, 3)), MEAS, point_size=0.0015,
                                            point_shape="circle", precision="float32")
@@ -124,6 +126,9 @@ class SceneView:
                 position=tuple(position))
             self.server.scene.add_icosphere("/target/dot", radius=0.0025, color=TARGET, subdivisions=2,
                                             cast_shadow=False, receive_shadow=False)
+            # the dot is hidden inside the tip once reached: a red ring around it stays visible
+            self.server.scene.add_line_segments("/target/ring", viz.rings(np.zeros((3, 3)), np.eye(3), 0.017),
+                                                TARGET, thickness=3.0, thickness_units="screen")
             controls = self.controls
 
             @self.target.on_update

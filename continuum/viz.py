@@ -65,12 +65,18 @@ def _unit_perpendicular(t: np.ndarray) -> np.ndarray:
 
 def polyline_tangents(points) -> np.ndarray:
     """Unit tangents at the points of a polyline, (N, 3): central differences
-    inside, one-sided at the ends. Repeated points reuse the neighbour's tangent."""
+    inside, second-order one-sided ones at the ends. Repeated points reuse the
+    neighbour's tangent."""
     pts = _as_polyline(points)
     d = np.empty_like(pts)
     d[1:-1] = pts[2:] - pts[:-2]
-    d[0] = pts[1] - pts[0]
-    d[-1] = pts[-1] - pts[-2]
+    if len(pts) >= 3:
+        # second-order one-sided differences (exact direction on a uniformly
+        # sampled circle's end to O(h^2), like the central ones inside)
+        d[0] = -3.0 * pts[0] + 4.0 * pts[1] - pts[2]
+        d[-1] = 3.0 * pts[-1] - 4.0 * pts[-2] + pts[-3]
+    else:
+        d[0] = d[-1] = pts[1] - pts[0]
     norm = np.linalg.norm(d, axis=1)
     if not np.any(norm > _EPS):
         raise ValueError("points must not all coincide")

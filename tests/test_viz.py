@@ -1,0 +1,154 @@
+"""continuum.viz: the geometry the app draws, against closed forms and trimesh."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from continuum import kinematics, viz
+
+D = 0.0134
+
+
+def arc(n=40, radius=0.05, angle=1.2):
+    """A planar circular arc in the x-z plane leaving the origin along +z."""
+    t = np.linspace(0.0, angle, n)
+    return np.stack([radius * (1 - np.cos(t)), np.zeros(n), radius * np.sin(t)], axis=1)
+
+
+def helix(n=400, r=0.02, pitch=0.01, turns=2.0):
+    t = np.linspace(0.0, 2 * np.pi * turns, n)
+    return np.stack([r * np.cos(t), r * np.sin(t), pitch * t / (2 * np.pi)], axis=1), t
+
+
+def test_frames_are_orthonormal_and_tangent():
+    pts, _ = helix()
+    T, N, B = viz.parallel_transport_frames(pts)
+    for a, b in ((T, N), (T, B), (N, B)):
+        np.testing.assert_allclose(np.sum(a * b, axis=1), 0.0, atol=1e-12)
+    for a in (T, N, B):
+        np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.cross(T, N), B, atol=1e-12)
+
+
+def test_planar_curve_keeps_the_plane_normal():
+    # For a planar curve, the rotation-minimising frame started on the plane's
+    # normal keeps it: every transport rotation is about that normal.
+    T, N, B = viz.parallel_transport_frames(arc(), normal0=(0.0, 1.0, 0.0))
+    np.testing.assert_allclose(N, np.tile([0.0, 1.0, 0.0], (len(N), 1)), atol=1e-12)
+
+
+def test_helix_frame_turns_like_the_closed_form_rmf():
+    # Closed form: on a helix with curvature k and torsion tau, the
+    # rotation-minimising normal turns relative to the Frenet normal by
+    # -tau * s (s = arc length). Independent of the discrete transport.
+    r, pitch = 0.02, 0.01
+    pts, t = helix(n=2000, r=r, pitch=pitch)
+    c = pitch / (2 * np.pi)
+    speed = np.sqrt(r * r + c * c)
+    s = speed * t
+    tau = c / (r * r + c * c)
+    frenet_n = np.stack([-np.cos(t), -np.sin(t), np.zeros_like(t)], axis=1)
+    frenet_b = np.cross(np.stack([-r * np.sin(t), r * np.cos(t), np.full_like(t, c)], axis=1) / speed, frenet_n)
+    T, N, B = viz.parallel_transport_frames(pts, normal0=frenet_n[0])
+    angle = np.arctan2(np.sum(N * frenet_b, axis=1), np.sum(N * frenet_n, axis=1))
+    expected = np.angle(np.exp(-1j * tau * s))
+    err = np.angle(np.exp(1j * (angle - expected)))
+    assert np.max(np.abs(err)) < 2e-3
+
+
+def test_tube_frames_match_the_torsion_free_segment_frame():
+    # A constant-curvature segment does not twist: kinematics' twist-free
+    # frame is the parallel transport of its base frame along the arc.
+    q = np.array([0.092, 0.101, 0.107])
+    xi = np.linspace(0.0, 1.0, 200)
+    pts = kinematics.position(q, xi, D)
+    Tk = kinematics.transform(q, xi, D, twist_free=True)
+    T, N, B = viz.parallel_transport_frames(pts, normal0=Tk[0, :3, 0])
+    np.testing.assert_allclose(viz.polyline_tangents(pts), Tk[:, :3, 2], atol=5e-5)
+    np.testing.assert_allclose(N, Tk[:, :3, 0], atol=5e-5)
+
+
+def test_tube_vertices_lie_at_the_radius_around_the_axis():
+    pts = arc(n=30)
+    r = 0.012
+    v = viz.tube_vertices(pts, r, n_sides=16, caps=False).reshape(30, 16, 3)
+    T = viz.polyline_tangents(pts)
+    rel = v - pts[:, None, :]
+    np.testing.assert_allclose(np.linalg.norm(rel, axis=-1), r, rtol=1e-12)
+    np.testing.assert_allclose(np.einsum("nsk,nk->ns", rel, T), 0.0, atol=1e-14)
+
+
+def test_tube_mesh_is_closed_outward_and_has_the_cylinder_volume():
+    L, r, n_sides = 0.1, 0.012, 24
+    pts = np.stack([np.zeros(11), np.zeros(11), np.linspace(0, L, 11)], axis=1)
+    v, f = viz.tube_mesh(pts, r, n_sides)
+    assert f.dtype == np.uint32 and f.shape == (2 * n_sides * 10 + 2 * n_sides, 3)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    # volume of a prism on a regular n-gon (positive: outward normals)
+    expected = 0.5 * n_sides * np.sin(2 * np.pi / n_sides) * r * r * L
+    assert mesh.volume == pytest.approx(expected, rel=1e-9)
+
+
+def test_tube_faces_depend_only_on_counts():
+    a = viz.tube_mesh(arc(n=12, angle=0.3), 0.01, 10)[1]
+    b = viz.tube_mesh(arc(n=12, angle=1.5), 0.01, 10)[1]
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, viz.tube_faces(12, 10))
+
+
+def test_tube_input_errors_name_the_argument():
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
+        viz.tube_vertices(np.zeros((1, 3)), 0.01)
+    with pytest.raises(ValueError, match="radius must be a finite positive"):
+        viz.tube_vertices(arc(), -1.0)
+    with pytest.raises(ValueError, match="normal0 must not be parallel"):
+        viz.parallel_transport_frames(np.array([[0.0, 0, 0], [0, 0, 0.05], [0, 0, 0.1]]), normal0=(0.0, 0.0, 2.0))
+
+
+def test_repeated_points_do_not_break_the_frames():
+    pts = arc(n=10)
+    pts = np.insert(pts, 5, pts[5], axis=0)
+    T, N, B = viz.parallel_transport_frames(pts)
+    assert np.all(np.isfinite(N)) and np.all(np.isfinite(T))
+
+
+def test_tendon_polylines_have_the_tendon_lengths():
+    # Round trip of GUIDE section 2: each tendon is an arc of length l_i.
+    q = np.array([0.094, 0.1, 0.106])
+    lines = viz.tendon_polylines(q, D, n=400)
+    lengths = np.linalg.norm(np.diff(lines, axis=1), axis=-1).sum(axis=1)
+    np.testing.assert_allclose(lengths, q, rtol=2e-5)
+    # at the base they sit at radius d around the origin, at the tendon angles
+    ang = kinematics.TENDON_ANGLES
+    np.testing.assert_allclose(lines[:, 0], D * np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], -1), atol=1e-15)
+
+
+def test_backbone_points_follow_the_arc():
+    q = np.array([0.095, 0.1, 0.104])
+    pts = viz.backbone_points(q, D, n=500)
+    np.testing.assert_allclose(pts[-1], kinematics.position(q, 1.0, D))
+    assert np.linalg.norm(np.diff(pts, axis=0), axis=1).sum() == pytest.approx(q.mean(), rel=1e-5)
+
+
+def test_arrow_segments_scale_clamp_and_hide_short_ones():
+    o = np.array([[0.0, 0.0, 0.1], [0.01, 0.0, 0.05], [0.0, 0.0, 0.0]])
+    v = np.array([[0.002, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    pts, vis = viz.arrow_segments(o, v, scale=4.0, min_length=1e-3, max_length=0.05)
+    np.testing.assert_allclose(pts[:, 0], o)
+    np.testing.assert_allclose(pts[0, 1], o[0] + [0.008, 0.0, 0.0])
+    np.testing.assert_allclose(pts[1, 1], o[1] + [0.0, 0.0, 0.05])  # clamped, same direction
+    assert vis.tolist() == [True, True, False]
+    assert np.linalg.norm(pts[2, 1] - pts[2, 0]) > 0  # never zero length
+
+
+def test_sphere_wireframe_and_rings_lie_on_their_circles():
+    seg = viz.sphere_wireframe(0.065)
+    np.testing.assert_allclose(np.linalg.norm(seg.reshape(-1, 3), axis=1), 0.065, rtol=1e-12)
+    c = np.array([[0.0, 0.0, 0.05], [0.01, 0.0, 0.09]])
+    n = np.array([[0.0, 0.0, 1.0], [0.3, 0.0, 0.9]])
+    rings = viz.rings(c, n, 0.015, n_seg=20).reshape(2, 20, 2, 3)
+    for k in range(2):
+        rel = rings[k].reshape(-1, 3) - c[k]
+        np.testing.assert_allclose(np.linalg.norm(rel, axis=1), 0.015, rtol=1e-12)
+        np.testing.assert_allclose(rel @ (n[k] / np.linalg.norm(n[k])), 0.0, atol=1e-15)
