@@ -101,7 +101,7 @@ class Controls:
         with self._lock:
             self._settings = settings
 
-    def command(self, name: str, **args) -> None:
+    def command(self, name: str, /, **args) -> None:
         with self._lock:
             self._commands.append(Command(name, dict(args)))
 

@@ -129,8 +129,9 @@ class Gui:
         if want in options:
             self.obstacle.value = want
         has = bool(uids)
-        for h in (self.motion, self.velocity, self.position, self.remove_obstacle):
+        for h in (self.velocity, self.position, self.remove_obstacle):
             h.disabled = not has
+        self.motion.visible = has  # (button groups cannot be disabled)
 
     def selected_uid(self) -> Optional[int]:
         v = self.obstacle.value

@@ -1,0 +1,354 @@
+"""The browser app without a browser: server on a free local port, the loop
+thread, parameter changes through the GUI's own paths, recordings, the CLI."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.application import App
+from app.controls import PAPER_VALUES
+from app.loop import LoopThread
+from continuum.scenarios import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate, timeout=15.0, what="condition"):
+    """Poll until predicate() is true (a generous deadline, not a timing test)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def ticks_after(app, n=3, timeout=15.0):
+    """Wait until the loop has stepped ``n`` more ticks."""
+    k = app.ticks
+    wait_for(lambda: app.ticks >= k + n, timeout, f"{n} ticks")
+
+
+def iterations_after(app, n=2, timeout=15.0):
+    k = app.loop.iterations
+    wait_for(lambda: app.loop.iterations >= k + n, timeout, f"{n} loop iterations")
+
+
+@pytest.fixture
+def app(tmp_path):
+    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path / "out", seed=1)
+    a.start()
+    yield a
+    a.stop()
+
+
+# ---- the loop schedule ---------------------------------------------------------------
+
+
+class FakeClockLoop(LoopThread):
+    """A loop on a simulated clock: the body and the waits advance it."""
+
+    def __init__(self, period, durations):
+        self.now = 100.0
+        self.durations = list(durations)
+        self.starts = []
+        super().__init__(period, self._body, clock=lambda: self.now)
+
+    def _body(self):
+        self.starts.append(self.now)
+        self.now += self.durations.pop(0)
+        if not self.durations:
+            self._stop_event.set()
+
+    def _wait(self, seconds):
+        self.now += seconds
+
+
+def test_loop_schedule_is_drift_free_and_counts_overruns():
+    dt = 0.025
+    # ticks of varying cost below dt, one overrun of 2.4 dt, then normal again
+    durations = [0.003, 0.02, 0.011, 0.06, 0.004, 0.009, 0.001, 0.024]
+    loop = FakeClockLoop(dt, durations)
+    loop.run()
+    s = np.array(loop.starts) - 100.0
+    # before the overrun: exactly on k * dt, whatever each tick cost
+    np.testing.assert_allclose(s[:4], [0.0, dt, 2 * dt, 3 * dt], atol=1e-12)
+    # the overrun ends at 3 dt + 0.06: resynchronised there, then k * dt again
+    np.testing.assert_allclose(s[4:], 3 * dt + 0.06 + dt * np.arange(4), atol=1e-12)
+    assert loop.late_ticks == 1
+
+
+def test_loop_survives_an_exception_in_its_body():
+    calls, errors = [], []
+
+    def body():
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("boom")
+
+    loop = LoopThread(0.005, body, on_error=errors.append)
+    loop.start()
+    wait_for(lambda: len(calls) >= 6, what="iterations after the exception")
+    assert loop.stop(5.0)
+    assert len(errors) == 1 and str(errors[0]) == "boom" and loop.errors == 1
+
+
+# ---- the running app -----------------------------------------------------------------------
+
+
+def test_app_serves_locally_and_ticks(app):
+    assert app.host == "127.0.0.1"
+    assert app.url == f"http://127.0.0.1:{app.port}"
+    ticks_after(app, 10)
+    tick = app.last_tick
+    assert tick is not None and np.all(np.isfinite(tick.q_est))
+    # the scene follows the simulation: truth tube around the true backbone
+    v = np.asarray(app.scene.truth.vertices, dtype=float)
+    assert v.shape[1] == 3 and np.all(np.isfinite(v))
+    assert "loop" in app.gui.readouts.content
+
+
+def test_sliders_reach_the_filter_and_the_planner(app):
+    ticks_after(app, 2)
+    g = app.gui
+    # exactly what a browser's slider move does: a new slider value, its callback
+    g.sliders["Q"].handle.value = -9.0
+    g.sliders["R"].handle.value = -7.0
+    g.sliders["eta"].handle.value = -8.0
+    g.sliders["rho0"].handle.value = -1.5
+    g.sliders["c"].handle.value = 0.5
+    g.sliders["sigma"].handle.value = -3.5
+    g.dropout.value = 0.25
+    g.planner.value = "paper"
+    iterations_after(app, 3)
+    sim = app.sim
+    np.testing.assert_allclose(sim.ekf.Q, 1e-9 * np.eye(3), rtol=1e-12)
+    np.testing.assert_allclose(sim.ekf.R, 1e-7 * np.eye(3), rtol=1e-12)
+    f = sim.planner.field
+    assert f.eta == pytest.approx(1e-8, rel=1e-12)
+    assert f.rho0 == pytest.approx(10 ** -1.5, rel=1e-12)
+    assert f.c == pytest.approx(10 ** 0.5, rel=1e-12)
+    assert sim.scenario.sensor.sigma == pytest.approx(10 ** -3.5, rel=1e-12)
+    assert sim.scenario.sensor.dropout == 0.25
+    assert sim.planner_mode == "paper"
+    assert g.sliders["Q"].handle.label.startswith("Q 1.0e-09")
+    # the obstacle shells follow rho0
+    node = next(iter(app.scene.obstacles.values()))
+    assert node["shell"].scale == pytest.approx(10 ** -1.5)
+
+
+def test_paper_values_restore_table_one_exactly(app):
+    app.set_param(Q=3e-9, R=1e-6, c=0.7, eta=5e-8, rho0=0.02)
+    iterations_after(app, 2)
+    app.paper_values()
+    iterations_after(app, 3)
+    sim = app.sim
+    assert sim.ekf.Q[0, 0] == PAPER_VALUES["Q"] == 1e-10
+    assert sim.ekf.R[0, 0] == 2.5e-7  # not 10**-6.60: the slider keeps the exact value
+    f = sim.planner.field
+    assert (f.c, f.eta, f.rho0) == (2.0, 2e-9, 0.065)
+    assert app.gui.sliders["R"].handle.label.startswith("R 2.5e-07")
+
+
+def test_bad_values_are_reported_not_fatal(app):
+    app.set_param(planner="warp")
+    iterations_after(app, 3)
+    assert "planner" in app.gui.status.content and "warp" in app.gui.status.content
+    ticks_after(app, 3)
+    assert app.loop.is_alive()
+
+
+def test_a_raising_tick_pauses_and_shows_the_error(app, monkeypatch):
+    ticks_after(app, 2)
+    real_step = app.sim.step
+    calls = {"n": 0}
+
+    def failing_step():
+        calls["n"] += 1
+        raise NotImplementedError("planner exploded")
+
+    monkeypatch.setattr(app.sim, "step", failing_step)
+    wait_for(lambda: app.controls.settings.paused, what="pause after the failed tick")
+    iterations_after(app, 5)
+    assert calls["n"] == 1  # paused: no further attempts
+    assert app.loop.is_alive()
+    assert app.gui.error.visible and "planner exploded" in app.gui.error.content
+    assert app.gui.pause.value is True
+    # fixed, un-paused through the GUI: the loop goes on and the error goes away
+    monkeypatch.setattr(app.sim, "step", real_step)
+    app.gui.pause.value = False
+    ticks_after(app, 3)
+    assert not app.gui.error.visible
+
+
+def test_pause_and_single_step(app):
+    app.gui.pause.value = True
+    iterations_after(app, 3)
+    k = app.sim.k
+    iterations_after(app, 5)
+    assert app.sim.k == k
+    app.step_once()
+    wait_for(lambda: app.sim.k == k + 1, what="one step")
+    iterations_after(app, 5)
+    assert app.sim.k == k + 1
+
+
+def test_reset_draws_a_new_random_initial_estimate(app):
+    app.gui.pause.value = True
+    iterations_after(app, 2)
+    x_before = app.sim.ekf.x.copy()
+    seed_before = app.sim.seed
+    app.reset()
+    wait_for(lambda: app.sim.k == 0 and app.sim.seed != seed_before, what="reset")
+    iterations_after(app, 2)
+    assert not np.allclose(app.sim.ekf.x, x_before)
+    assert len(app.scene.obstacles) == len(app.sim.obstacles) == 1
+
+
+def test_obstacles_move_add_and_remove(app):
+    uid = app.obstacle_uids[0]
+    app.move_obstacle(uid, (0.03, -0.01, 0.06))
+    ticks_after(app, 2)
+    tr = app.sim.obstacles[0]
+    assert tr.motion == "dragged"
+    np.testing.assert_allclose(tr.position, (0.03, -0.01, 0.06))
+    np.testing.assert_allclose(app.scene.obstacles[uid]["gizmo"].position, (0.03, -0.01, 0.06))
+
+    app.add_obstacle()
+    wait_for(lambda: len(app.sim.obstacles) == 2, what="added obstacle")
+    iterations_after(app, 2)
+    new_uid = app.obstacle_uids[1]
+    assert new_uid in app.scene.obstacles and app.gui.selected_uid() == new_uid
+    ticks_after(app, 2)
+    assert app.last_tick.obstacle_positions.shape == (2, 3)
+
+    app.set_obstacle_motion(new_uid, "velocity", (0.0, 0.01, 0.0))
+    ticks_after(app, 2)
+    assert app.sim.obstacles[1].motion == "velocity"
+
+    app.remove_obstacle(uid)
+    wait_for(lambda: len(app.sim.obstacles) == 1, what="removed obstacle")
+    iterations_after(app, 2)
+    assert app.obstacle_uids == [new_uid] and uid not in app.scene.obstacles
+
+
+def test_dragging_the_target_moves_the_plan(app):
+    ticks_after(app, 2)
+    app.move_target((0.0, -0.02, 0.09))
+    ticks_after(app, 2)
+    np.testing.assert_allclose(app.last_tick.target, (0.0, -0.02, 0.09))
+
+
+def test_loading_a_scenario_restarts_and_shows_it(app):
+    app.load_scenario("circle")
+    wait_for(lambda: app.sim.scenario.name == "circle", what="scenario load")
+    iterations_after(app, 2)
+    assert app.sim.obstacles == [] and app.scene.obstacles == {}
+    assert app.gui.planner.value == app.sim.scenario.planner
+    ticks_after(app, 3)
+    assert app.last_tick.obstacle_positions.shape == (0, 3)
+
+
+def test_recording_writes_viser_html_csv_npz(app, tmp_path):
+    ticks_after(app, 2)
+    app.start_recording()
+    wait_for(lambda: app.recording, what="recording start")
+    ticks_after(app, 12)
+    app.stop_recording()
+    wait_for(lambda: len(app.last_recording) == 4, timeout=60, what="saved recording")
+    paths = {p.suffix: p for p in app.last_recording}
+    assert set(paths) == {".viser", ".html", ".csv", ".npz"}
+    for p in paths.values():
+        assert p.parent == tmp_path / "out" and p.stat().st_size > 0
+    assert "__VISER_EMBED_DATA__" in paths[".html"].read_text()
+    data = np.load(paths[".npz"])
+    n = len(data["t"])
+    assert n >= 12
+    np.testing.assert_allclose(np.diff(data["t"]), app.dt)  # consecutive ticks, none lost
+    assert paths[".csv"].read_text().count("\n") >= n
+
+
+def test_stop_saves_a_recording_in_progress(tmp_path):
+    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path)
+    a.start()
+    ticks_after(a, 2)
+    a.start_recording()
+    wait_for(lambda: a.recording, what="recording start")
+    ticks_after(a, 5)
+    saved = a.stop()
+    assert sorted(p.suffix for p in saved) == [".csv", ".html", ".npz", ".viser"]
+    assert all(p.exists() for p in saved)
+    assert not a.loop.is_alive()
+    assert a.stop() == []  # twice is fine
+
+
+def test_a_taken_port_moves_to_the_next_and_reports_it(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        taken = s.getsockname()[1]
+        a = App(load_scenario("zero-input"), port=taken, output_dir=tmp_path)
+        try:
+            assert a.port != taken
+            assert a.url.endswith(f":{a.port}")
+        finally:
+            a.stop()
+
+
+# ---- the command line ---------------------------------------------------------------------------
+
+
+def test_cli_bad_scenario_is_one_line_and_exit_2(tmp_path):
+    r = subprocess.run([PY, "-m", "app", "--scenario", "no-such-scenario", "--output-dir", str(tmp_path)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("continuum-app: ") and "no-such-scenario" in lines[0]
+
+
+def test_cli_prints_the_url_and_ctrl_c_ends_cleanly(tmp_path):
+    port = free_port()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([PY, "-m", "app", "--port", str(port), "--output-dir", str(tmp_path / "o")],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        url_line = None
+        end = time.monotonic() + 60
+        while time.monotonic() < end:
+            line = p.stdout.readline()
+            if not line:
+                break
+            if line.startswith("continuum-app: scenario"):
+                url_line = line
+                break
+        assert url_line is not None, p.stderr.read()
+        assert f"http://127.0.0.1:{port}" in url_line and "obstacle-mid-x" in url_line
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    assert "continuum-app: stopped" in out
+    assert "Traceback" not in err
+    assert (tmp_path / "o").is_dir()
