@@ -5,6 +5,7 @@ measured failure)."""
 
 import dataclasses
 import math
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -203,18 +204,19 @@ def test_qp_solution_satisfies_its_constraints_and_bounds(seed):
     vmax = ROBOT.speed_max
     f = _qp_objective(J_tip, u_nom, vmax)
     C = np.hstack([A, np.ones((m, 1))])
+    H = J_tip.T @ J_tip
+    G = np.zeros((4, 4))
+    G[:3, :3] = H + planning.QP_REGULARISER * np.trace(H) / 3 * np.eye(3)
+    G[3, 3] = planning.QP_SLACK_WEIGHT
+    y_nom = np.concatenate([u_nom / vmax, [0.0]])
     ref = minimize(f, np.concatenate([np.clip(u_nom, lo, hi) / vmax, [1.0]]), method="trust-constr",
-                   jac=lambda y: approx_grad(f, y),
+                   jac=lambda y: G @ (y - y_nom), hess=lambda y: G,
                    constraints=[LinearConstraint(C, b / vmax, np.inf)],
                    bounds=Bounds(np.concatenate([lo / vmax, [0.0]]), np.concatenate([hi / vmax, [np.inf]])),
                    options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000})
     y_ref = ref.x
     assert np.all(C @ y_ref >= b / vmax - 1e-7)
     assert f(np.concatenate([u, [slack]]) / vmax) <= f(y_ref) * (1 + 1e-6) + 1e-9
-
-
-def approx_grad(f, y, h=1e-7):
-    return np.array([(f(y + h * e) - f(y - h * e)) / (2 * h) for e in np.eye(len(y))])
 
 
 def test_qp_returns_the_nominal_when_no_constraint_binds():
@@ -402,12 +404,20 @@ def test_crossing_offsets_and_feasibility():
                for s in crossings.random_crossings(1, n=6, xi_range=(0.3, 0.4), feasible_only=True))
 
 
+def _crossing_summary(scenario):
+    r = run_summary(scenario)
+    del r["ticks"]
+    return r
+
+
 @pytest.mark.slow
 def test_safe_survives_random_crossings():
     """30 random crossings (heights xi 0.3-1, any heading, offsets 0-15 mm,
     4-12 mm/s) that some pose inside the tendon limits can clear: no collision,
     nothing non-finite, the tip back within 2 mm of the target at the end."""
-    results = [run_summary(sc) for sc in crossings.random_crossings(0, n=30, feasible_only=True)]
+    scenarios = crossings.random_crossings(0, n=30, feasible_only=True)
+    with ProcessPoolExecutor(max_workers=2) as pool:  # the runs are independent; 2 cores halve the wall time
+        results = list(pool.map(_crossing_summary, scenarios))
     assert sum(r["collisions"] for r in results) == 0
     assert sum(r["nonfinite"] for r in results) == 0
     assert max(r["final_error"] for r in results) < 0.002
