@@ -46,8 +46,8 @@ __all__ = ["App"]
 log = logging.getLogger("continuum.app")
 
 PLOT_WINDOW = 20.0  # s of history in the plots
-READOUT_PERIOD = 0.2  # s between read-out refreshes
-PLOT_PERIOD = 0.25  # s between plot refreshes
+READOUT_PERIOD = 0.25  # s between read-out refreshes
+PLOT_PERIOD = 0.5  # s between plot refreshes
 NEW_OBSTACLE = ObstacleSpec(radius=0.005, position=(0.045, -0.035, 0.06), velocity=(0.0, 0.0, 0.0))
 
 
@@ -510,7 +510,7 @@ class App:
         now = time.monotonic()
         if now - self._last_plot >= PLOT_PERIOD and len(self._history) >= 2:
             self._last_plot = now
-            h = list(self._history)[::2]
+            h = list(self._history)[::4]
             t = np.array([r[0] for r in h])
             qt = np.array([r[3] for r in h]).T
             qe = np.array([r[4] for r in h]).T

@@ -1,0 +1,204 @@
+"""The app in a real headless Chromium: rendering, sliders, the Screenshot
+button, dragging an obstacle's gizmo, the update rate, several browsers."""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+import threading
+import time
+
+import msgspec
+import numpy as np
+import pytest
+import zstandard
+from PIL import Image
+
+import viser.transforms as vtf
+from app.scene import GIZMO_SCALE
+from continuum import geometry, kinematics
+
+pytestmark = pytest.mark.e2e
+
+LABELS = {"Q": "Q ", "R": "R ", "eta": "eta ", "rho0": "rho0 ", "c": "c "}
+
+
+def decode_frame(frame: bytes) -> dict:
+    """viser's wire format: [8 B size][8 B compressed size][zstd msgpack][binary buffers]."""
+    n = int.from_bytes(frame[0:8], "little")
+    c = int.from_bytes(frame[8:16], "little")
+    return msgspec.msgpack.decode(zstandard.ZstdDecompressor().decompress(frame[16:16 + c], max_output_size=n))
+
+
+def is_tick_frame(frame: bytes) -> bool:
+    """A frame carrying a tick's scene update (the true backbone's vertices)."""
+    try:
+        msgs = decode_frame(frame)["messages"]
+    except Exception:
+        return False
+    return any(m.get("type") == "SceneNodeUpdateMessage" and m.get("name") == "/robot/truth"
+               and "vertices" in m.get("updates", {}) for m in msgs)
+
+
+def nonblank(png_or_image) -> float:
+    """Fraction of pixels that are not the (white or transparent) background."""
+    im = Image.open(io.BytesIO(png_or_image)) if isinstance(png_or_image, bytes) else png_or_image
+    a = np.asarray(im.convert("RGBA")).astype(int)
+    rgb, alpha = a[..., :3], a[..., 3]
+    return float(np.mean((alpha > 0) & (np.abs(rgb - 255).sum(axis=-1) > 30)))
+
+
+def slider_label(page, key):
+    """The label of a gain slider, e.g. 'Q 1.0e-10 m²'."""
+    return page.page.locator("label").filter(has_text=re.compile(rf"^{re.escape(LABELS[key])}\d"))
+
+
+def project(camera, p_world):
+    """Pixel coordinates of a world point in a browser's view (viser cameras
+    look along their +z, image y down)."""
+    R = vtf.SO3(np.asarray(camera.wxyz)).as_matrix()
+    pc = R.T @ (np.asarray(p_world, dtype=float) - np.asarray(camera.position))
+    f = (camera.image_height / 2.0) / math.tan(camera.fov / 2.0)
+    return camera.image_width / 2.0 + f * pc[0] / pc[2], camera.image_height / 2.0 + f * pc[1] / pc[2]
+
+
+def test_page_loads_and_the_canvas_renders(page):
+    canvas = page.page.locator("canvas").first
+    assert canvas.is_visible()
+    shot = canvas.screenshot()
+    # the grid, the arm, the ghost, the target and the obstacle: well above a blank canvas
+    assert nonblank(shot) > 0.03
+    im = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB")).astype(int)
+    blue = (im[..., 2] > im[..., 0] + 30) & (im[..., 2] < 230)  # the true tube's blue
+    assert blue.mean() > 0.005
+
+
+def test_scene_updates_reach_the_page_at_about_40_per_second(page, app):
+    assert abs(1.0 / app.dt - 40.0) < 1e-9
+    page.wait(1.0)
+    t0, n0, k0 = time.monotonic(), len(page.frames), app.ticks
+    page.wait(4.0)
+    t1, k1 = time.monotonic(), app.ticks
+    sent = (k1 - k0) / (t1 - t0)
+    frames = [f for _, f in page.frames[n0:]]
+    ticks = sum(is_tick_frame(f) for f in frames)
+    rate = ticks / (t1 - t0)
+    print(f"\ntick frames reaching the page: {rate:.1f}/s ({len(frames) / (t1 - t0):.1f} frames/s in all); "
+          f"ticks sent {sent:.1f}/s, late ticks {app.loop.late_ticks}")
+    assert rate >= 25.0
+
+
+def test_the_five_sliders_are_there_and_moving_one_changes_the_server(page, app):
+    for key in LABELS:
+        assert slider_label(page, key).count() == 1, key
+    # the gain sliders come first, in panel order (then sensor sigma and dropout)
+    sliders = page.page.get_by_role("slider")
+    assert sliders.count() == 7
+    before = app.sim.ekf.Q[0, 0]
+    assert before == pytest.approx(1e-10)
+    q_slider = sliders.nth(0)
+    assert float(q_slider.get_attribute("aria-valuenow")) == pytest.approx(math.log10(before))
+    box = q_slider.locator("xpath=..").bounding_box()  # the track
+    page.page.mouse.click(box["x"] + 0.8 * box["width"], box["y"] + box["height"] / 2)
+    page.wait_until(lambda: app.sim.ekf.Q[0, 0] != before, 20, "Q to change on the server")
+    page.wait(0.5)
+    value = float(app.gui.sliders["Q"].handle.value)
+    assert value > -10.0
+    assert app.sim.ekf.Q[0, 0] == pytest.approx(10.0 ** value, rel=1e-9)
+    # the label shows it in scientific notation
+    text = f"{LABELS['Q']}{10.0 ** value:.1e}"
+    page.wait_until(lambda: text in slider_label(page, "Q").inner_text(), 20, f"the label {text!r}")
+    app.paper_values()
+
+
+def test_the_screenshot_button_writes_a_png(page, app):
+    out = app.output_dir
+    before = set(out.glob("screenshot-*.png")) if out.exists() else set()
+    t0 = time.monotonic()
+    page.page.get_by_role("button", name="Screenshot").click()
+    page.wait_until(lambda: set(out.glob("screenshot-*.png")) - before, 90, "a screenshot PNG")
+    new = sorted(set(out.glob("screenshot-*.png")) - before)[0]
+    page.wait(0.5)
+    data = new.read_bytes()
+    print(f"\nscreenshot {new.name}: {len(data)} bytes after {time.monotonic() - t0:.1f} s")
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    im = Image.open(io.BytesIO(data))
+    assert im.size == (page.client.camera.image_width, page.client.camera.image_height)
+    assert nonblank(im) > 0.03
+    assert "screenshot saved" in app.gui.status.content
+
+
+def test_dragging_the_obstacle_toward_the_arm_moves_the_arm_away(page, app):
+    uid = app.obstacle_uids[0]
+    far = np.array([0.06, 0.0025, 0.05])  # beside the middle of the body, 45 mm off
+    app.move_obstacle(uid, far)  # set-up: hold it there
+    page.wait(3.0)
+    t0 = app.last_tick
+    d = app.sim.scenario.robot.d
+    mid0 = kinematics.position(t0.q_true, 0.5, d)
+    assert not t0.collision
+    node = app.scene.obstacles[uid]["gizmo"]
+    np.testing.assert_allclose(node.position, far, atol=1e-9)
+
+    # grab the gizmo's x arrow and drag it 40 mm toward the arm (-x), to about
+    # 1 mm from the body: inside the safe planner's margin
+    cam = page.client.camera
+    handle = far + np.array([0.7 * GIZMO_SCALE, 0.0, 0.0])
+    u0 = project(cam, handle)
+    u1 = project(cam, handle + np.array([-0.040, 0.0, 0.0]))
+    mouse = page.page.mouse
+    mouse.move(*u0)
+    mouse.down()
+    for s in np.linspace(0.0, 1.0, 12)[1:]:
+        mouse.move(u0[0] + s * (u1[0] - u0[0]), u0[1] + s * (u1[1] - u0[1]))
+        page.wait(0.05)
+    mouse.up()
+    page.wait_until(lambda: app.sim.obstacles[0].position[0] < 0.045, 10, "the dragged obstacle to arrive")
+    page.wait(0.3)
+    dragged = app.sim.obstacles[0].position.copy()
+    k_drop = app.last_tick.k
+    assert app.sim.obstacles[0].motion == "dragged"
+    assert 0.010 < dragged[0] < 0.035 and abs(dragged[1] - far[1]) < 1e-6 and abs(dragged[2] - far[2]) < 1e-6
+    # the clearance the obstacle left when it arrived (on the body as it was)
+    h_drop = float(np.min(geometry.clearances(t0.q_true, dragged[None], [0.005], app.sim.scenario.robot.radius, d)[0]))
+
+    page.wait(3.0)
+    t1 = app.last_tick
+    assert t1.k > k_drop + 60
+    mid1 = kinematics.position(t1.q_true, 0.5, d)
+    print(f"\nobstacle dragged to x = {1000 * dragged[0]:.1f} mm; mid-body x {1000 * mid0[0]:.1f} -> "
+          f"{1000 * mid1[0]:.1f} mm; clearance {1000 * h_drop:.1f} -> {1000 * t1.clearance_true:.1f} mm")
+    # the plan reacts: the body's middle moves away from the obstacle (-x) and
+    # the clearance grows back
+    assert mid1[0] < mid0[0] - 0.001
+    assert t1.clearance_true > h_drop + 0.001
+    # and the gizmo (moved by the browser) stayed where it was dropped
+    np.testing.assert_allclose(node.position, dragged, atol=1e-9)
+
+
+def test_a_second_browser_watches_too_and_closing_it_mid_screenshot_breaks_nothing(open_page, page, app):
+    other = open_page()
+    other.wait(2.0)
+    n = len(other.frames)
+    other.wait(1.0)
+    assert sum(is_tick_frame(f) for _, f in other.frames[n:]) >= 10  # it gets the ticks too
+    assert len(app.server.get_clients()) >= 2
+
+    result = {}
+    shooter = threading.Thread(target=lambda: result.update(path=app.screenshot_for(other.client)))
+    shooter.start()
+    other.wait(0.2)
+    other.page.close()  # gone before it could answer
+    end = time.monotonic() + 40
+    while shooter.is_alive() and time.monotonic() < end:
+        page.wait(0.2)
+    assert not shooter.is_alive(), "the screenshot call did not return after its browser left"
+    assert result["path"] is None or result["path"].exists()
+
+    # everything goes on: the loop ticks, the first browser still gets updates
+    k = app.ticks
+    n = len(page.frames)
+    page.wait(1.5)
+    assert app.ticks > k + 20 and app.loop.is_alive() and app.error is None
+    assert sum(is_tick_frame(f) for _, f in page.frames[n:]) >= 20
