@@ -4,7 +4,11 @@ Every planner sees only the estimate (eq. 28), never the truth.
 
 - ``paper``: eq. (26), (27), (29) as printed: rho from the obstacle's centre
   to the closest PSP, plain inverses, the closest obstacle only.
-- ``safe``: see :func:`plan_safe`.
+- ``safe``: the paper's field (surface distances, continuous closest points,
+  damped inverses, every obstacle) as the nominal command, then a
+  control-barrier QP safety filter with a look-ahead for moving obstacles and
+  the tendon speed/length bounds; u = 0 until the estimate has converged.
+  See :func:`plan_safe`.
 - ``none``: u = 0 (estimation only, Fig. 5).
 """
 
@@ -494,9 +498,12 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
        (u and one slack) finds the command whose tip velocity is closest to
        the nominal's, subject to n^T (J(xi) u - v_obs) >= -alpha h at ~20 body
        points plus the closest points (h = clearance - margin - k sigma from P;
-       v_obs the obstacle's estimated velocity), the look-ahead cone rows for
-       moving obstacles, and the per-tendon bounds from the speed limit and
-       the length limits one tick ahead (:func:`speed_bounds`). The field alone
+       v_obs the obstacle's estimated velocity), the look-ahead hull rows for
+       moving obstacles (the scenarios showed them necessary: with the sphere
+       rows alone a head-on obstacle pushes the body ahead of it into the
+       tendon limits and catches it; see :func:`barrier_rows`), and the
+       per-tendon bounds from the speed limit and the length limits one tick
+       ahead (:func:`speed_bounds`). The field alone
        cannot guarantee anything (measured: Table I gains collide in every
        built-in obstacle scenario; with 3 tendons and a 3-D tip target the
        attraction and the repulsion fight); the barrier keeps the estimated
@@ -509,6 +516,13 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     6. The QP fails (quadprog ValueError) or returns something non-finite:
        :func:`_fallback_command` (move along the most violated barrier's
        gradient within the bounds), status ``fallback: ...``. Never NaN.
+
+    Cost: an obstacle farther than the field's rho0 and the filter's reach
+    (activation + margin + uncertainty + |v| lookahead) from a 5-sample
+    screen of the backbone (every backbone point is within L/8 of a sample)
+    skips the closest-point search, the barrier and the QP; ``clearance_est``
+    and ``active_xi`` are then the screen's (over-estimating the clearance by
+    at most L/8), otherwise the continuous closest point's.
 
     Only the estimate (q_hat, P) and the trackers' obstacle states are read,
     never the truth.

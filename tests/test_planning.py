@@ -305,6 +305,22 @@ def test_the_gate_holds_u_zero_until_the_estimate_converges():
     assert ticks[-1].converged and np.linalg.norm(ticks[-1].u_planned) > 1e-4
 
 
+def test_a_failed_qp_falls_back_to_a_bounded_clearance_increasing_step(monkeypatch):
+    q = np.full(3, 0.1)
+    obs = [ObstacleState(np.array([0.02, 0.0, 0.05]), np.array([-0.01, 0.0, 0.0]), 0.005)]
+
+    def broken(*args, **kwargs):
+        raise ValueError("constraints are inconsistent, no solution")
+
+    monkeypatch.setattr(planning, "solve_safety_qp", broken)
+    plan = planning.plan_safe(q, 1e-10 * np.eye(3), TARGET, None, obs, ROBOT, FIELD, SAFETY, DT, True)
+    assert plan.status.startswith("fallback: QP failed")
+    lo, hi = planning.speed_bounds(q, ROBOT, DT)
+    assert np.all(np.isfinite(plan.u)) and np.all(plan.u >= lo - 1e-12) and np.all(plan.u <= hi + 1e-12)
+    # the mid-body point (closest to the obstacle, which is on +x) moves away from it
+    assert (kinematics.jacobian(q, 0.5, D) @ plan.u)[0] < -1e-3
+
+
 def test_non_finite_estimate_holds_without_nan():
     plan = planning.plan_safe(np.array([np.nan, 0.1, 0.1]), np.eye(3), TARGET, None, [], ROBOT, FIELD, SAFETY, DT,
                               True)
