@@ -251,7 +251,7 @@ class App:
         # queue more renders in it.
         image = client.get_render(height, width, transport_format="png", timeout=timeout)
         buf = io.BytesIO()
-        iio.imwrite(buf, image, extension=".png")
+        iio.imwrite(buf, viz.flatten_alpha(image), extension=".png")
         data = buf.getvalue()
         self.output_dir.mkdir(parents=True, exist_ok=True)
         path = self.output_dir / f"screenshot-{_stamp()}.png"

@@ -42,6 +42,7 @@ __all__ = [
     "tip_error",
     "repulsion_point",
     "colliding_obstacles",
+    "flatten_alpha",
 ]
 
 _EPS = 1e-12
@@ -279,3 +280,16 @@ def colliding_obstacles(tick, robot) -> np.ndarray:
         return np.zeros(0, dtype=bool)
     h, _ = geometry.clearances(tick.q_true, centres, np.asarray(tick.obstacle_radii, dtype=float), robot.radius, robot.d)
     return np.asarray(h) < 0.0
+
+
+def flatten_alpha(image, background=(255, 255, 255)) -> np.ndarray:
+    """An RGB uint8 image: an RGBA one composited over ``background`` (a
+    browser's render has a transparent background); RGB passes through."""
+    im = np.asarray(image)
+    if im.ndim != 3 or im.shape[-1] not in (3, 4):
+        raise ValueError(f"image must have shape (H, W, 3) or (H, W, 4); got {im.shape}")
+    if im.shape[-1] == 3:
+        return im.astype(np.uint8, copy=False)
+    a = im[..., 3:4].astype(float) / 255.0
+    out = im[..., :3].astype(float) * a + np.asarray(background, dtype=float) * (1.0 - a)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)

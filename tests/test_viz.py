@@ -152,3 +152,15 @@ def test_sphere_wireframe_and_rings_lie_on_their_circles():
         rel = rings[k].reshape(-1, 3) - c[k]
         np.testing.assert_allclose(np.linalg.norm(rel, axis=1), 0.015, rtol=1e-12)
         np.testing.assert_allclose(rel @ (n[k] / np.linalg.norm(n[k])), 0.0, atol=1e-15)
+
+
+def test_flatten_alpha_composites_over_the_background():
+    im = np.zeros((1, 3, 4), np.uint8)
+    im[0, 0] = (0, 0, 255, 255)  # opaque blue stays
+    im[0, 1] = (0, 0, 0, 0)  # transparent -> background
+    im[0, 2] = (255, 0, 0, 128)  # half red over white
+    out = viz.flatten_alpha(im)
+    assert out.dtype == np.uint8 and out.shape == (1, 3, 3)
+    assert out[0, 0].tolist() == [0, 0, 255]
+    assert out[0, 1].tolist() == [255, 255, 255]
+    assert out[0, 2].tolist() == [255, 127, 127]
