@@ -71,7 +71,7 @@ class LogSlider:
 
     def _position(self, value: float) -> float:
         x = math.log10(value) if value > 0 else self.lo
-        return float(min(max(round(x / _STEP) * _STEP, self.lo), self.hi))
+        return float(min(max(round(round(x / _STEP) * _STEP, 6), self.lo), self.hi))
 
     def set(self, value: float) -> None:
         """Show an exact value (from the server); does not call on_change."""
