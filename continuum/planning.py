@@ -327,7 +327,8 @@ def nominal_command(q_hat, target, target_velocity, obstacles: Sequence[Obstacle
     return u, v_att, v_rep_sum, rho
 
 
-def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParams, safety: SafetyParams, closest_xi):
+def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParams, safety: SafetyParams, closest_xi,
+                 unc_bound=math.inf):
     """Control-barrier constraints A u >= b of the safety filter, for the body
     points whose barrier value h is under ``safety.activation``.
 
@@ -364,31 +365,24 @@ def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParam
     (first order), k = safety.uncertainty_k: the barrier keeps k sigma more
     room where the estimate is unsure.
 
-    Returns (A (m, 3), b (m,), h_min = the smallest sphere h).
+    ``unc_bound`` bounds k sigma over the body points (plan_safe passes twice
+    the tip's): when no geometric h is under activation + unc_bound the
+    Jacobians are not computed and no rows are returned.
+
+    Returns (A (m, 3), b (m,), h_min = the smallest sphere h without the
+    uncertainty margin).
     """
     centres, vel, radii = _obstacle_arrays(obstacles)
     xi = np.concatenate([_BODY_XI, np.asarray(closest_xi, dtype=float)])
     pts = kinematics.position(q_hat, xi, robot.d)  # (K, 3)
-    J = kinematics.jacobian(q_hat, xi, robot.d)  # (K, 3, 3)
-    JPJ = J @ P @ np.swapaxes(J, -1, -2)  # (K, 3, 3)
     R = robot.radius + radii + safety.margin  # (M,)
     k_sig, alpha, act = float(safety.uncertainty_k), float(safety.alpha), float(safety.activation)
 
-    def rows(g, h_geo):
-        """g (K, M, 3) gradient of h w.r.t. p, h_geo (K, M): (A, b, h)."""
-        sig = np.sqrt(np.maximum(np.einsum("kmi,kij,kmj->km", g, JPJ, g), 0.0))
-        h = h_geo - k_sig * sig
-        A = np.einsum("kij,kmi->kmj", J, g)  # J^T g
-        b = np.einsum("kmi,mi->km", g, vel) - alpha * h
-        return A, b, h
-
+    # geometry first (positions only): sphere and hull values without the uncertainty margin
     diff = pts[:, None, :] - centres[None, :, :]  # (K, M, 3)
     dist = np.sqrt(np.einsum("kmi,kmi->km", diff, diff))
     n = diff / np.maximum(dist, 1e-12)[..., None]
-    A_s, b_s, h_s = rows(n, dist - R)
-    mask = h_s < act
-    A_out, b_out = [A_s[mask]], [b_s[mask]]
-
+    geo = [(n, dist - R[None, :], np.ones(dist.shape, dtype=bool))]
     speed = np.sqrt(np.einsum("mi,mi->m", vel, vel))
     if safety.lookahead > 0.0 and np.any(speed > STATIC_SPEED):
         v_hat = vel / np.maximum(speed, STATIC_SPEED)[:, None]
@@ -410,11 +404,24 @@ def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParam
         r_apex = np.sqrt(np.einsum("kmi,kmi->km", to_apex, to_apex))
         g = np.where(beyond[..., None], to_apex / np.maximum(r_apex, 1e-12)[..., None],
                      cb[None, :, None] * v_hat[None, :, :] + sb[None, :, None] * n_perp)
-        A_c, b_c, h_c = rows(g, np.where(beyond, r_apex, cb * d_par + sb * d_perp - R))
-        mask_c = (speed > STATIC_SPEED)[None, :] & (tau > 0.0) & (h_c < act)
-        A_out.append(A_c[mask_c])
-        b_out.append(b_c[mask_c])
-    return np.concatenate(A_out), np.concatenate(b_out), float(np.min(h_s))
+        h_hull = np.where(beyond, r_apex, cb * d_par + sb * d_perp - R)
+        geo.append((g, h_hull, (speed > STATIC_SPEED)[None, :] & (tau > 0.0)))
+    h_min = float(np.min(geo[0][1]))
+    # the uncertainty margin only lowers h: no row can be active without this
+    if not any(np.any(valid & (h < act + unc_bound)) for _, h, valid in geo):
+        return np.zeros((0, 3)), np.zeros(0), h_min
+
+    J = kinematics.jacobian(q_hat, xi, robot.d)  # (K, 3, 3)
+    JPJ = J @ P @ np.swapaxes(J, -1, -2)  # (K, 3, 3)
+    A_out, b_out = [], []
+    for g, h_geo, valid in geo:
+        sig = np.sqrt(np.maximum(np.einsum("kmi,kij,kmj->km", g, JPJ, g), 0.0))
+        h = h_geo - k_sig * sig
+        mask = valid & (h < act)
+        A_out.append(np.einsum("kij,kmi->kmj", J, g)[mask])  # J^T g
+        b_out.append((np.einsum("kmi,mi->km", g, vel) - alpha * h)[mask])
+    return np.concatenate(A_out), np.concatenate(b_out), h_min
+
 
 
 def solve_safety_qp(J_tip, u_nom, A, b, lo, hi, speed_max):
@@ -578,7 +585,7 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     b = np.zeros(0)
     extras = {"slack": 0.0, "qp": 0.0, "lambda": lam}
     if in_reach:
-        A, b, extras["h_min"] = barrier_rows(q_hat, P, obstacles, robot, safety, closest[0])
+        A, b, extras["h_min"] = barrier_rows(q_hat, P, obstacles, robot, safety, closest[0], 2.0 * unc)
     common = dict(v_att=v_att, v_rep=v_rep, psp_points=psp_points, active_psp=active_psp, active_xi=active_xi,
                   clearance_est=clearance_est, active_constraints=int(A.shape[0]))
     if A.shape[0] == 0 and _in_box(u_nom, lo, hi):
