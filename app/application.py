@@ -320,8 +320,8 @@ class App:
         """After a reset or a new scenario: fresh obstacle gizmos and target."""
         sim = self.sim
         self.obstacle_uids = [self._new_uid() for _ in sim.obstacles]
-        self.scene.set_obstacles(self.obstacle_uids, [tr.position for tr in sim.obstacles],
-                                 [tr.spec.radius for tr in sim.obstacles])
+        info = sim.obstacle_info()
+        self.scene.set_obstacles(self.obstacle_uids, [p for p, _, _ in info], [r for _, r, _ in info])
         target, _ = sim.current_target()
         has_target = sim.scenario.target is not None and (
             sim.scenario.target.position is not None or sim.scenario.target.circle is not None)
@@ -399,18 +399,17 @@ class App:
             i = sim.add_obstacle(args["spec"])
             uid = self._new_uid()
             self.obstacle_uids.append(uid)
-            tr = sim.obstacles[i]
-            self.scene.set_obstacles(self.obstacle_uids, [t.position for t in sim.obstacles],
-                                     [t.spec.radius for t in sim.obstacles])
+            info = sim.obstacle_info()
+            self.scene.set_obstacles(self.obstacle_uids, [p for p, _, _ in info], [r for _, r, _ in info])
             self.gui.sync_obstacles(self.obstacle_uids, uid)
-            self._status(f"added obstacle {uid} at {tuple(round(1000 * x) for x in tr.position)} mm")
+            self._status(f"added obstacle {uid} at {tuple(round(1000 * x) for x in info[i][0])} mm")
         elif cmd.name == "remove_obstacle":
             i = self._index(args["uid"])
             if i is not None:
                 sim.remove_obstacle(i)
                 del self.obstacle_uids[i]
-                self.scene.set_obstacles(self.obstacle_uids, [t.position for t in sim.obstacles],
-                                         [t.spec.radius for t in sim.obstacles])
+                info = sim.obstacle_info()
+                self.scene.set_obstacles(self.obstacle_uids, [p for p, _, _ in info], [r for _, r, _ in info])
                 self.gui.sync_obstacles(self.obstacle_uids, self.obstacle_uids[0] if self.obstacle_uids else None)
         elif cmd.name == "obstacle_motion":
             i = self._index(args["uid"])
@@ -544,9 +543,9 @@ class App:
                 + (" (saturated)" if tick.saturated else "") + " |",
                 f"| planner | {tick.plan.status} |",
             ]
-            for uid, tr in zip(self.obstacle_uids, self.sim.obstacles):
-                lines.append(f"| obstacle {uid} | {tr.motion}, ("
-                             + ", ".join(f"{1000 * x:.0f}" for x in tr.position) + ") mm |")
+            for uid, (position, _, motion) in zip(self.obstacle_uids, self.sim.obstacle_info()):
+                lines.append(f"| obstacle {uid} | {motion}, ("
+                             + ", ".join(f"{1000 * x:.0f}" for x in position) + ") mm |")
         if self._recording is not None:
             lines.append(f"| recording | {self._recording.ticks * self.dt:.1f} s |")
         return "\n".join(lines)

@@ -62,13 +62,18 @@ def _title(fig: Figure, scenario, what: str) -> None:
 
 
 def plot_tendons(arrays: Dict[str, np.ndarray], scenario) -> Figure:
-    """Fig. 5a/6a: true (red) and estimated (blue) tendon lengths, mm."""
+    """Fig. 5a/6a: true (red) and estimated (blue) tendon lengths, mm. The
+    estimate starts at the initial guess (the first tick's prediction)."""
     fig = _new("tendons.png")
     axes = fig.subplots(3, 1, sharex=True)
     t = arrays["t"]
+    t_est = np.concatenate([t[:1], t])
+    q_est = np.concatenate([arrays["q_prior"][:1], arrays["q_est"]]) if "q_prior" in arrays else arrays["q_est"]
+    if "q_prior" not in arrays:
+        t_est = t
     for i, ax in enumerate(axes):
         ax.plot(t, arrays["q_true"][:, i] * _MM, color=_TRUE, lw=1.8, label="true")
-        ax.plot(t, arrays["q_est"][:, i] * _MM, color=_EST, lw=1.2, ls="--", label="estimated (EKF)")
+        ax.plot(t_est, q_est[:, i] * _MM, color=_EST, lw=1.2, ls="--", label="estimated (EKF)")
         ax.set_ylabel(f"$l_{i + 1}$ (mm)")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=9)

@@ -13,6 +13,7 @@ name                  shape     meaning
 ===================== ========= ===============================================
 k, t                  (N,)      tick index, time (s)
 q_true, q_est         (N, 3)    true / estimated tendon lengths (m)
+q_prior               (N, 3)    the EKF's prediction before each tick's update (m)
 P_diag                (N, 3)    diagonal of the estimate covariance (m^2)
 tip_true, tip_est     (N, 3)    true / estimated tip position (m)
 tip_meas              (N, 3)    tracker reading; 0 where ``measured`` is False
@@ -71,8 +72,8 @@ SCALAR_COLUMNS = {
 
 #: Per-tick 3-vector columns and the suffixes of their CSV components.
 VECTOR_COLUMNS = {
-    "q_true": ("1", "2", "3"), "q_est": ("1", "2", "3"), "P_diag": ("1", "2", "3"),
-    "tip_true": "xyz", "tip_est": "xyz", "tip_meas": "xyz", "innovation": "xyz",
+    "q_true": ("1", "2", "3"), "q_prior": ("1", "2", "3"), "q_est": ("1", "2", "3"),
+    "P_diag": ("1", "2", "3"), "tip_true": "xyz", "tip_est": "xyz", "tip_meas": "xyz", "innovation": "xyz",
     "u": ("1", "2", "3"), "u_planned": ("1", "2", "3"),
     "target": "xyz", "target_velocity": "xyz", "v_att": "xyz", "v_rep": "xyz",
 }
@@ -117,7 +118,7 @@ class Recorder:
             "active_xi": _opt(plan.active_xi),
         }
         vectors = {
-            "q_true": _vec(tick.q_true), "q_est": _vec(tick.q_est),
+            "q_true": _vec(tick.q_true), "q_prior": _vec(tick.q_prior), "q_est": _vec(tick.q_est),
             "P_diag": (float(tick.P[0, 0]), float(tick.P[1, 1]), float(tick.P[2, 2])),
             "tip_true": _vec(tick.tip_true), "tip_est": _vec(tick.tip_est),
             "tip_meas": _vec(tick.tip_meas) if measured else _ZERO3,

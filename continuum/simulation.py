@@ -49,6 +49,9 @@ class Tick:
     t: float
     q_true: np.ndarray
     """True tendon lengths at t, (3,)."""
+    q_prior: np.ndarray
+    """EKF prediction before this tick's update, (3,) (at tick 0: the initial
+    estimate x0 advanced by nothing, i.e. x0 itself)."""
     q_est: np.ndarray
     """EKF estimate after this tick's update, (3,)."""
     P: np.ndarray
@@ -77,6 +80,8 @@ class Tick:
     obstacle over the continuous backbone, m (None without obstacles)."""
     clearance_xi: Optional[float]
     """Where on the true backbone that distance is reached."""
+    obstacle_clearances: np.ndarray
+    """Each obstacle's clearance to the true body, (M,), m."""
     collision: bool
     converged: bool
     """Whether the estimate passed the convergence gate this tick."""
@@ -323,6 +328,11 @@ class Simulation:
         self.obstacles[-1].position = self.obstacles[-1].held.copy()
         return len(self.obstacles) - 1
 
+    def obstacle_info(self):
+        """Each running obstacle as (position (3,), radius, motion), motion one
+        of OBSTACLE_MOTIONS; positions are copies."""
+        return [(tr.position.copy(), float(tr.spec.radius), tr.motion) for tr in self.obstacles]
+
     def remove_obstacle(self, index: int) -> None:
         self._track(index)
         del self.obstacles[index]
@@ -356,6 +366,7 @@ class Simulation:
             z = tip_true + sc.sensor.sigma * self._rng_sensor.standard_normal(3)
 
         # 2. the EKF
+        q_prior = self.ekf.x + dt * self._u_prev
         self.ekf.step(self._u_prev, z)
         q_est = self.ekf.x
         P = self.ekf.P
@@ -396,7 +407,7 @@ class Simulation:
             j = int(np.argmin(h))
             clearance, clearance_xi = float(h[j]), float(xi_star[j])
         else:
-            centres, radii = np.zeros((0, 3)), np.zeros(0)
+            centres, radii, h = np.zeros((0, 3)), np.zeros(0), np.zeros(0)
             clearance = clearance_xi = None
         err = q_est - self.q_true
         try:
@@ -407,14 +418,14 @@ class Simulation:
 
         tick = Tick(
             k=self.k, t=t,
-            q_true=self.q_true.copy(), q_est=q_est, P=P,
+            q_true=self.q_true.copy(), q_prior=q_prior, q_est=q_est, P=P,
             tip_true=tip_true, tip_est=kinematics.position(q_est, 1.0, robot.d),
             tip_meas=None if z is None else z.copy(),
             innovation=self.ekf.innovation, nis=self.ekf.nis, nees=nees,
             u=u, u_planned=u_planned, plan=plan,
             target=target, target_velocity=target_velocity,
             obstacle_positions=centres, obstacle_radii=radii,
-            clearance_true=clearance, clearance_xi=clearance_xi,
+            clearance_true=clearance, clearance_xi=clearance_xi, obstacle_clearances=h,
             collision=bool(clearance is not None and clearance < 0.0),
             converged=bool(converged), tip_sigma=tip_sigma, windowed_nis=wnis,
             observability_cond=float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf,

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from . import geometry, kinematics
+from . import kinematics
 
 __all__ = [
     "polyline_tangents",
@@ -275,11 +275,7 @@ def repulsion_point(tick, d: float = 0.0134) -> np.ndarray:
 
 def colliding_obstacles(tick, robot) -> np.ndarray:
     """Which of a tick's obstacles overlap the true body, (M,) bool."""
-    centres = np.asarray(tick.obstacle_positions, dtype=float).reshape(-1, 3)
-    if len(centres) == 0:
-        return np.zeros(0, dtype=bool)
-    h, _ = geometry.clearances(tick.q_true, centres, np.asarray(tick.obstacle_radii, dtype=float), robot.radius, robot.d)
-    return np.asarray(h) < 0.0
+    return np.asarray(tick.obstacle_clearances, dtype=float) < 0.0
 
 
 def flatten_alpha(image, background=(255, 255, 255)) -> np.ndarray:

@@ -67,7 +67,7 @@ def _tick(k, dt=0.1, *, tip_true=(0, 0, 0.1), tip_est=None, q_true=(0.1, 0.1, 0.
     q_est = q_true if q_est is None else q_est
     return SimpleNamespace(
         k=k, t=k * dt,
-        q_true=np.array(q_true, float), q_est=np.array(q_est, float), P=np.eye(3) * 1e-8,
+        q_true=np.array(q_true, float), q_prior=np.array(q_est, float), q_est=np.array(q_est, float), P=np.eye(3) * 1e-8,
         tip_true=np.array(tip_true, float), tip_est=np.array(tip_est, float),
         tip_meas=np.array(tip_true, float) if measured else None,
         innovation=np.zeros(3) if measured else None, nis=nis if measured else None, nees=nees,

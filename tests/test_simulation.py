@@ -220,3 +220,17 @@ def test_reset_restarts_with_a_new_random_estimate():
     assert sim.k == 0 and sim.t == 0.0
     np.testing.assert_allclose(sim.q_true, [0.1, 0.1, 0.1])
     assert not np.allclose(sim.step().q_est, first)
+
+
+def test_prior_clearances_and_obstacle_info():
+    sc = scenario(estimator=EstimatorParams(x0=(0.099, 0.1, 0.101)))
+    sim = Simulation(sc)
+    first = sim.step()
+    np.testing.assert_allclose(first.q_prior, [0.099, 0.1, 0.101])  # u_prev = 0 at tick 0
+    second = sim.step()
+    np.testing.assert_allclose(second.q_prior, first.q_est + 0.025 * first.u, atol=1e-15)
+    assert second.obstacle_clearances.shape == (1,)
+    assert second.obstacle_clearances[0] == pytest.approx(second.clearance_true)
+    (position, radius, motion), = sim.obstacle_info()
+    np.testing.assert_allclose(position, second.obstacle_positions[0])
+    assert (radius, motion) == (0.005, "scripted")
