@@ -106,6 +106,8 @@ class TendonEKF:
         self.nis: Optional[float] = None
         """Last normalised innovation squared y^T S^-1 y (None on dropout)."""
         self._nis_recent = deque(maxlen=int(nis_window))
+        self.updates = 0
+        """Measurement updates accepted so far."""
         self.rejected_updates = 0
         """Updates skipped because they would have made the state non-finite."""
 
@@ -187,6 +189,7 @@ class TendonEKF:
         self.innovation = nu
         self.nis = float(nu @ np.linalg.solve(S, nu))
         self._nis_recent.append(self.nis)
+        self.updates += 1
 
     def _update(self, z, x_prior, P_prior):
         """The measurement update (eq. 22), iterated when ``iterations`` > 1.

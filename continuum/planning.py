@@ -397,7 +397,8 @@ def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParam
         cb = R / apex
         sb = np.sqrt(1.0 - cb * cb)
         # along the side from the tangent point R (cos b, sin b) (tau = 0) to the apex (tau = side_len)
-        side_len = np.sqrt(apex * apex - R * R)
+        # (static obstacles have apex = R and side_len 0; their hull rows are masked off below)
+        side_len = np.maximum(np.sqrt(apex * apex - R * R), 1e-12)
         tau = ((d_par - R * cb) * (apex - R * cb) - (d_perp - R * sb) * R * sb) / side_len
         beyond = tau >= side_len
         to_apex = diff - apex[None, :, None] * v_hat[None, :, :]

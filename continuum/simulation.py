@@ -376,7 +376,12 @@ class Simulation:
         tip_cov = J_tip @ P @ J_tip.T
         tip_sigma = float(math.sqrt(max(np.linalg.eigvalsh(tip_cov)[-1], 0.0)))
         wnis = self.ekf.windowed_nis()
-        converged = tip_sigma < sc.safety.sigma_gate and (wnis is None or wnis < _NIS_GATE)
+        converged = (
+            tip_sigma < sc.safety.sigma_gate
+            and self.ekf.updates >= _MIN_UPDATES
+            and wnis is not None
+            and wnis < _NIS_GATE
+        )
 
         # 3. the planner (estimate only)
         try:
@@ -384,7 +389,7 @@ class Simulation:
             u_planned = np.asarray(plan.u, dtype=float)
             if not np.all(np.isfinite(u_planned)):
                 raise FloatingPointError("planner returned a non-finite command")
-        except (np.linalg.LinAlgError, FloatingPointError):
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
             nonfinite = True
             u_planned = np.zeros(3)
             plan = PlanResult(u=u_planned, v_att=np.zeros(3), v_rep=np.zeros(3),
@@ -453,3 +458,6 @@ class Simulation:
 # point of the mean of 40 chi2(3) draws is about 4.6; a factor 3 above it
 # leaves room for a mistuned-but-usable R.
 _NIS_GATE = 15.0
+# ... and at least this many measurements must have confirmed the estimate
+# (0.25 s at 40 Hz): one tracker reading says little about three lengths.
+_MIN_UPDATES = 10

@@ -234,3 +234,20 @@ def test_prior_clearances_and_obstacle_info():
     (position, radius, motion), = sim.obstacle_info()
     np.testing.assert_allclose(position, second.obstacle_positions[0])
     assert (radius, motion) == (0.005, "scripted")
+
+
+def test_gate_holds_the_safe_planner_until_the_estimate_is_confirmed():
+    ticks = Simulation(scenario(planner="safe")).run(steps=40)
+    held = [k.plan.status.startswith("hold") for k in ticks]
+    assert all(held[:9]) and not any(held[12:])
+    assert all(np.array_equal(k.u, np.zeros(3)) for k, h in zip(ticks, held) if h)
+
+
+def test_gate_stays_shut_when_the_filter_contradicts_the_data():
+    """R 100x too small: the windowed NIS sits far above its chi2 range, the
+    estimate is not trusted, and the safe planner does not move the arm."""
+    sc = scenario(planner="safe", estimator=EstimatorParams(R=1e-10))
+    ticks = Simulation(sc).run(steps=80)
+    assert min(k.windowed_nis for k in ticks[10:]) > 15.0
+    assert not any(k.converged for k in ticks)
+    np.testing.assert_array_equal(ticks[-1].q_true, [0.1, 0.1, 0.1])
