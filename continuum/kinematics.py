@@ -72,7 +72,8 @@ def _as_xi(xi) -> np.ndarray:
     xi = np.asarray(xi, dtype=float)
     if xi.ndim > 1:
         raise ValueError(f"xi must be a float or a 1-D array (N,); got shape {xi.shape}")
-    if not np.all(np.isfinite(xi)) or np.any(xi < 0.0) or np.any(xi > 1.0):
+    # min/max are NaN for a NaN entry, and NaN fails both comparisons
+    if xi.size and not (xi.min() >= 0.0 and xi.max() <= 1.0):
         raise ValueError(f"xi must lie in [0, 1] (0 = base, 1 = tip); got {xi}")
     return xi
 
@@ -88,51 +89,42 @@ def _as_d(d) -> float:
 # the smooth scalar functions of theta^2
 
 
-def _f1(t):
-    """(1 - cos sqrt t) / t, entire in t."""
+def _series(t, derivatives: bool):
+    """Taylor series in t = theta^2 of f1, f2 (and f1', f2')."""
+    f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
+    f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
+    if not derivatives:
+        return f1, f2
+    g1 = -1.0 / 24.0 + t * (2.0 / 720.0 + t * (-3.0 / 40320.0 + t * (4.0 / 3628800.0 - t * 5.0 / 479001600.0)))
+    g2 = -1.0 / 6.0 + t * (2.0 / 120.0 + t * (-3.0 / 5040.0 + t * (4.0 / 362880.0 - t * 5.0 / 39916800.0)))
+    return f1, f2, g1, g2
+
+
+def _closed(t, derivatives: bool):
+    """Closed forms (t > 0): f1 = (1 - cos th)/t, f2 = sin th / th,
+    f1' = (th sin th - 2 (1 - cos th)) / (2 t^2), f2' = (th cos th - sin th) / (2 t th)."""
+    r = np.sqrt(t)
+    c, sn = np.cos(r), np.sin(r)
+    f1 = (1.0 - c) / t
+    f2 = sn / r
+    if not derivatives:
+        return f1, f2
+    return f1, f2, (r * sn - 2.0 * (1.0 - c)) / (2.0 * t * t), (r * c - sn) / (2.0 * t * r)
+
+
+def _fs(t, derivatives: bool = False):
+    """f1(t) = (1 - cos sqrt t)/t, f2(t) = sin(sqrt t)/sqrt t (entire in t) and,
+    with ``derivatives``, f1' and f2' (d/dt); the series below _SERIES_T,
+    where the closed forms lose digits to cancellation."""
     t = np.asarray(t, dtype=float)
     small = t < _SERIES_T
-    ts = np.where(small, t, 0.0)
-    series = 0.5 + ts * (-1.0 / 24.0 + ts * (1.0 / 720.0 + ts * (-1.0 / 40320.0 + ts / 3628800.0)))
-    tb = np.where(small, 1.0, t)
-    closed = (1.0 - np.cos(np.sqrt(tb))) / tb
-    return np.where(small, series, closed)
-
-
-def _f2(t):
-    """sin(sqrt t) / sqrt t, entire in t."""
-    t = np.asarray(t, dtype=float)
-    small = t < _SERIES_T
-    ts = np.where(small, t, 0.0)
-    series = 1.0 + ts * (-1.0 / 6.0 + ts * (1.0 / 120.0 + ts * (-1.0 / 5040.0 + ts / 362880.0)))
-    tb = np.where(small, 1.0, t)
-    r = np.sqrt(tb)
-    closed = np.sin(r) / r
-    return np.where(small, series, closed)
-
-
-def _g1(t):
-    """d f1 / d t = (th sin th - 2 (1 - cos th)) / (2 th^4), th = sqrt t."""
-    t = np.asarray(t, dtype=float)
-    small = t < _SERIES_T
-    ts = np.where(small, t, 0.0)
-    series = -1.0 / 24.0 + ts * (2.0 / 720.0 + ts * (-3.0 / 40320.0 + ts * (4.0 / 3628800.0 - ts * 5.0 / 479001600.0)))
-    tb = np.where(small, 1.0, t)
-    r = np.sqrt(tb)
-    closed = (r * np.sin(r) - 2.0 * (1.0 - np.cos(r))) / (2.0 * tb * tb)
-    return np.where(small, series, closed)
-
-
-def _g2(t):
-    """d f2 / d t = (th cos th - sin th) / (2 th^3), th = sqrt t."""
-    t = np.asarray(t, dtype=float)
-    small = t < _SERIES_T
-    ts = np.where(small, t, 0.0)
-    series = -1.0 / 6.0 + ts * (2.0 / 120.0 + ts * (-3.0 / 5040.0 + ts * (4.0 / 362880.0 - ts * 5.0 / 39916800.0)))
-    tb = np.where(small, 1.0, t)
-    r = np.sqrt(tb)
-    closed = (r * np.cos(r) - np.sin(r)) / (2.0 * tb * r)
-    return np.where(small, series, closed)
+    if small.all():
+        return _series(t, derivatives)
+    if not small.any():
+        return _closed(t, derivatives)
+    ser = _series(np.where(small, t, 0.0), derivatives)
+    clo = _closed(np.where(small, 1.0, t), derivatives)
+    return tuple(np.where(small, a, b) for a, b in zip(ser, clo))
 
 
 def _scalar_fs(t: float):
@@ -255,9 +247,9 @@ def position(q, xi=1.0, d=0.0134):
     xi = _as_xi(xi)
     d = _as_d(d)
     a, b, s = _bend(q, xi, d)
-    t = a * a + b * b
-    sf1 = s * _f1(t)
-    return np.stack([a * sf1, b * sf1, s * _f2(t)], axis=-1)
+    f1, f2 = _fs(a * a + b * b)
+    sf1 = s * f1
+    return np.stack([a * sf1, b * sf1, s * f2], axis=-1)
 
 
 def tangent(q, xi=1.0, d=0.0134):
@@ -268,8 +260,8 @@ def tangent(q, xi=1.0, d=0.0134):
     d = _as_d(d)
     a, b, s = _bend(q, xi, d)
     t = a * a + b * b
-    f2 = _f2(t)
-    return np.stack([a * f2, b * f2, 1.0 - t * _f1(t)], axis=-1)
+    f1, f2 = _fs(t)
+    return np.stack([a * f2, b * f2, 1.0 - t * f1], axis=-1)
 
 
 def transform(q, xi=1.0, d=0.0134, twist_free=False):
@@ -292,8 +284,7 @@ def transform(q, xi=1.0, d=0.0134, twist_free=False):
     d = _as_d(d)
     a, b, s = _bend(q, xi, d)
     t = a * a + b * b
-    f1 = _f1(t)
-    f2 = _f2(t)
+    f1, f2 = _fs(t)
     sin_th = np.sqrt(t) * f2
     cos_th = 1.0 - t * f1
     shape = a.shape
@@ -350,7 +341,7 @@ def jacobian(q, xi=1.0, d=0.0134):
     d = _as_d(d)
     a, b, s = _bend(q, xi, d)
     t = a * a + b * b
-    f1, f2, g1, g2 = _f1(t), _f2(t), _g1(t), _g2(t)
+    f1, f2, g1, g2 = _fs(t, derivatives=True)
     D = np.empty(a.shape + (3, 3))
     D[..., 0, 0] = s * f1 + 2.0 * a * a * s * g1
     D[..., 0, 1] = 2.0 * a * b * s * g1
