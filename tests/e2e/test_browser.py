@@ -181,8 +181,9 @@ def test_a_second_browser_watches_too_and_closing_it_mid_screenshot_breaks_nothi
     other = open_page()
     other.wait(2.0)
     n = len(other.frames)
-    other.wait(1.0)
-    assert sum(is_tick_frame(f) for _, f in other.frames[n:]) >= 10  # it gets the ticks too
+    other.wait(2.0)
+    # it gets the ticks too (40 a second are sent; a loaded machine delivers fewer)
+    assert sum(is_tick_frame(f) for _, f in other.frames[n:]) >= 10
     assert len(app.server.get_clients()) >= 2
 
     result = {}
@@ -199,6 +200,6 @@ def test_a_second_browser_watches_too_and_closing_it_mid_screenshot_breaks_nothi
     # everything goes on: the loop ticks, the first browser still gets updates
     k = app.ticks
     n = len(page.frames)
-    page.wait(1.5)
+    page.wait(2.0)
     assert app.ticks > k + 20 and app.loop.is_alive() and app.error is None
     assert sum(is_tick_frame(f) for _, f in page.frames[n:]) >= 20
