@@ -162,3 +162,17 @@ class SafetyParams:
     hull's apex is |v| lookahead ahead of the inflated sphere (0 disables).
     Longer makes the arm step aside earlier and less along the obstacle's
     path (measured on 40 random crossings: 2 s -> 3 collide, 4 s -> 1)."""
+    hull_stretch: float = 1.0
+    """Stretch of the look-ahead hull's cross-section across the obstacle's path
+    (along v_hat x (v_hat x z), vertical for horizontal travel), in units of the
+    inflated radius R: a body point within hull_stretch R of the path's height
+    counts as level with it, and every body point is sent to one side of the
+    path (the side of the level points' mean offset). 0: the round hull, each
+    point to its own side. See planning.barrier_rows. Measured with
+    hull_lateral, feasible random crossings seeds 1/2/0/3 (40/40/30/40):
+    colliding 1/0/0/1 -> 0/0/0/0, smallest clearance -0.71/0.59/1.58/-0.02 ->
+    1.52/1.28/2.86/1.61 mm."""
+    hull_lateral: bool = True
+    """The hull's side rows credit only the body's motion across the obstacle's
+    path, not along it (running ahead of the obstacle only delays it until the
+    tendon-length limits stop the body)."""

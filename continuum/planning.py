@@ -14,6 +14,7 @@ Every planner sees only the estimate (eq. 28), never the truth.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
@@ -360,6 +361,31 @@ def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParam
        the sphere and meets it tangentially, so h is continuous with a
        continuous gradient; for a static obstacle it is the sphere. A point
        exactly on the line (d_perp < 1e-9 m) steps to the side v_hat x z.
+    3. the hull's cross-section, with safety.hull_stretch > 0 (the default):
+       d_perp is measured in coordinates (a, c) across the path, a along the
+       horizontal side = v_hat x z, c along up = v_hat x side (vertical for
+       horizontal travel), with |c| reduced by beta = hull_stretch R (floored
+       at 0), so a point within beta of the path's height counts as level
+       with it; and the obstacle picks one side s for the whole body: the
+       sign of the summed a of the body points level with the path (|c| <
+       beta) and ahead of it (each point its own side when there are none).
+       On side s, d_perp = sqrt(a_s^2 + c_ex^2) (a_s = s a >= 0); on the other
+       side d_perp = |c_ex| - |a_s| (continuous at a = 0, decreasing into the
+       wrong side, gradient toward side s), and n_perp its gradient. Why: the
+       round hull sends each point to its own side of the path, including
+       up or down, but the body spans the path's height from its fixed base,
+       so a point just below the path cannot duck under it (its neighbours
+       are in the way) and the points of a head-on crossing split between
+       the sides; measured: random_crossings(1, 40, feasible_only=True)'s
+       crossing-1-35, head-on 3.9 mm off the backbone at xi 0.51, collided
+       (-0.71 mm) although a pose 4 mm clear exists on either side.
+    4. with safety.hull_lateral (the default) the side rows' control part is
+       sin b n_perp^T J u, without the along-path term cos b v_hat^T J u
+       (the constraint still demands cos b |v| - alpha h, from the obstacle's
+       motion): running ahead of the obstacle would satisfy the full row,
+       but only until the tendon-length limits stop the body, which the
+       one-step filter does not see; the row now credits only stepping
+       across. (The apex region keeps its full gradient.)
 
     sigma = sqrt(g^T J P J^T g) is the std of g^T p from the EKF covariance
     (first order), k = safety.uncertainty_k: the barrier keeps k sigma more
@@ -382,7 +408,7 @@ def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParam
     diff = pts[:, None, :] - centres[None, :, :]  # (K, M, 3)
     dist = np.sqrt(np.einsum("kmi,kmi->km", diff, diff))
     n = diff / np.maximum(dist, 1e-12)[..., None]
-    geo = [(n, dist - R[None, :], np.ones(dist.shape, dtype=bool))]
+    geo = [(n, dist - R[None, :], np.ones(dist.shape, dtype=bool), n)]
     speed = np.sqrt(np.einsum("mi,mi->m", vel, vel))
     if safety.lookahead > 0.0 and np.any(speed > STATIC_SPEED):
         v_hat = vel / np.maximum(speed, STATIC_SPEED)[:, None]
@@ -391,8 +417,36 @@ def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParam
         side = np.where(side_n[:, None] > 1e-6, side / np.maximum(side_n, 1e-6)[:, None], np.array([1.0, 0.0, 0.0]))
         d_par = np.einsum("kmi,mi->km", diff, v_hat)
         perp = diff - d_par[..., None] * v_hat[None, :, :]
-        d_perp = np.sqrt(np.einsum("kmi,kmi->km", perp, perp))
-        n_perp = np.where(d_perp[..., None] > 1e-9, perp / np.maximum(d_perp, 1e-9)[..., None], side[None, :, :])
+        # cross-section coordinates: a along side (horizontal), c along up = v_hat x side; the
+        # cross-section is stretched along up by beta = hull_stretch R (a point within beta of the
+        # path's height counts as level with it: the body spans the height, it cannot duck)
+        up = np.cross(v_hat, side)  # (M, 3), unit
+        a = np.einsum("kmi,mi->km", perp, side)
+        c = np.einsum("kmi,mi->km", perp, up)
+        beta = float(safety.hull_stretch) * R  # (M,)
+        c_ex = np.maximum(np.abs(c) - beta[None, :], 0.0) * np.sign(c)
+        if safety.hull_stretch > 0.0:
+            # one side per obstacle: the side of the mean offset of the body points level with the
+            # path and ahead of it (none: each point keeps its own side)
+            band = (np.abs(c) < beta[None, :]) & (d_par > 0.0)
+            a_band = np.sum(np.where(band, a, 0.0), axis=0)
+            s_side = np.where(np.any(band, axis=0), np.where(a_band >= 0.0, 1.0, -1.0), 0.0)  # (M,)
+            s_pt = np.where(s_side[None, :] != 0.0, s_side[None, :], np.where(a >= 0.0, 1.0, -1.0))  # (K, M)
+        else:
+            s_pt = np.where(a >= 0.0, 1.0, -1.0)
+        a_s = s_pt * a  # >= 0 on the chosen side
+        a_pos = np.maximum(a_s, 0.0)
+        w_side = s_pt[..., None] * side[None, :, :]  # (K, M, 3)
+        r_good = np.sqrt(a_pos * a_pos + c_ex * c_ex)
+        wrong = a_s < 0.0
+        # chosen side: distance in the stretched cross-section; wrong side: |c_ex| - |a| (continuous at
+        # a = 0, decreasing into the wrong side, gradient toward the chosen side)
+        d_perp = np.where(wrong, np.abs(c_ex) + a_s, r_good)
+        n_good = np.where(r_good[..., None] > 1e-9,
+                          (a_pos[..., None] * w_side + c_ex[..., None] * up[None, :, :]) / np.maximum(r_good, 1e-9)[..., None],
+                          w_side)
+        n_wrong = w_side + np.sign(c_ex)[..., None] * up[None, :, :]
+        n_perp = np.where(wrong[..., None], n_wrong, n_good)
         apex = R + speed * float(safety.lookahead)  # (M,)
         cb = R / apex
         sb = np.sqrt(1.0 - cb * cb)
@@ -401,25 +455,29 @@ def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParam
         side_len = np.maximum(np.sqrt(apex * apex - R * R), 1e-12)
         tau = ((d_par - R * cb) * (apex - R * cb) - (d_perp - R * sb) * R * sb) / side_len
         beyond = tau >= side_len
-        to_apex = diff - apex[None, :, None] * v_hat[None, :, :]
-        r_apex = np.sqrt(np.einsum("kmi,kmi->km", to_apex, to_apex))
+        x_apex = d_par - apex[None, :]
+        r_apex = np.sqrt(x_apex * x_apex + d_perp * d_perp)
+        to_apex = x_apex[..., None] * v_hat[None, :, :] + d_perp[..., None] * n_perp
         g = np.where(beyond[..., None], to_apex / np.maximum(r_apex, 1e-12)[..., None],
                      cb[None, :, None] * v_hat[None, :, :] + sb[None, :, None] * n_perp)
         h_hull = np.where(beyond, r_apex, cb * d_par + sb * d_perp - R)
-        geo.append((g, h_hull, (speed > STATIC_SPEED)[None, :] & (tau > 0.0)))
+        g_u = g
+        if safety.hull_lateral:  # the side rows' control part without the along-path term
+            g_u = g - (~beyond)[..., None] * (cb[None, :, None] * v_hat[None, :, :])
+        geo.append((g, h_hull, (speed > STATIC_SPEED)[None, :] & (tau > 0.0), g_u))
     h_min = float(np.min(geo[0][1]))
     # the uncertainty margin only lowers h: no row can be active without this
-    if not any(np.any(valid & (h < act + unc_bound)) for _, h, valid in geo):
+    if not any(np.any(valid & (h < act + unc_bound)) for _, h, valid, _ in geo):
         return np.zeros((0, 3)), np.zeros(0), h_min
 
     J = kinematics.jacobian(q_hat, xi, robot.d)  # (K, 3, 3)
     JPJ = J @ P @ np.swapaxes(J, -1, -2)  # (K, 3, 3)
     A_out, b_out = [], []
-    for g, h_geo, valid in geo:
+    for g, h_geo, valid, g_u in geo:
         sig = np.sqrt(np.maximum(np.einsum("kmi,kij,kmj->km", g, JPJ, g), 0.0))
         h = h_geo - k_sig * sig
         mask = valid & (h < act)
-        A_out.append(np.einsum("kij,kmi->kmj", J, g)[mask])  # J^T g
+        A_out.append(np.einsum("kij,kmi->kmj", J, g_u)[mask])  # J^T g (g_u: see hull_lateral)
         b_out.append((np.einsum("kmi,mi->km", g, vel) - alpha * h)[mask])
     return np.concatenate(A_out), np.concatenate(b_out), h_min
 
@@ -509,7 +567,9 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
        v_obs the obstacle's estimated velocity), the look-ahead hull rows for
        moving obstacles (the scenarios showed them necessary: with the sphere
        rows alone a head-on obstacle pushes the body ahead of it into the
-       tendon limits and catches it; see :func:`barrier_rows`), and the
+       tendon limits and catches it; the hull's cross-section is stretched
+       vertically, sends the whole body to one side and credits only motion
+       across the path: see :func:`barrier_rows`, items 3 and 4), and the
        per-tendon bounds from the speed limit and the length limits one tick
        ahead (:func:`speed_bounds`). The field alone
        cannot guarantee anything (measured: Table I gains collide in every
@@ -523,7 +583,8 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
        length limits allow, instead of stopping all tendons).
     6. The QP fails (quadprog ValueError) or returns something non-finite:
        :func:`_fallback_command` (move along the most violated barrier's
-       gradient within the bounds), status ``fallback: ...``. Never NaN.
+       gradient within the bounds; the full gradient, also with
+       safety.hull_lateral), status ``fallback: ...``. Never NaN.
 
     Cost: an obstacle farther than the field's rho0 and the filter's reach
     (activation + margin + uncertainty + |v| lookahead) from a 5-sample
@@ -596,6 +657,11 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
         if not np.all(np.isfinite(u)):
             raise ValueError("non-finite solution")
     except ValueError as exc:
+        if safety.hull_lateral and A.shape[0] > 0:
+            # the fallback steps along the clearances' full gradients (their own rate of increase),
+            # not the hull rows' across-the-path control part
+            A, b, _ = barrier_rows(q_hat, P, obstacles, robot, dataclasses.replace(safety, hull_lateral=False),
+                                   closest[0], 2.0 * unc)
         u = _fallback_command(A, b, lo, hi, u_nom)
         extras["qp"] = -1.0
         return PlanResult(u=u, status=f"fallback: QP failed ({exc}); stepping along the worst barrier's gradient",

@@ -347,6 +347,64 @@ def test_the_look_ahead_hull_steps_a_head_on_point_sideways():
     assert abs(g_on[0]) < 0.8 * np.linalg.norm(g_on)  # hull: mostly across it
 
 
+def _hull_rows(q, c, v, safety):
+    obs = [ObstacleState(np.asarray(c, dtype=float), np.asarray(v, dtype=float), 0.005)]
+    xi_c = geometry.closest_points(q, np.asarray(c, dtype=float)[None], D)[0]
+    A, _, _ = planning.barrier_rows(q, np.zeros((3, 3)), obs, ROBOT, safety, xi_c)
+    return A
+
+
+def test_the_hull_rows_credit_only_motion_across_the_path():
+    """Straight arm, obstacle 50 mm away coming along +x level with the middle,
+    2 mm to its -y side; activation 20 mm keeps the sphere rows off, so every
+    row is a hull row. u_run = (0, 1, -1) moves every backbone point along +x
+    only (ahead of the obstacle), u_side = (-2, 1, 1) along +y only (away
+    from the path): with hull_lateral the rows credit u_side and not u_run;
+    without it running ahead counts too."""
+    q = np.full(3, 0.1)
+    c, v = [-0.05, -0.002, 0.05], [0.01, 0.0, 0.0]
+    safety = dataclasses.replace(SAFETY, activation=0.02)
+    u_run, u_side = np.array([0.0, 1.0, -1.0]) * 1e-3, np.array([-2.0, 1.0, 1.0]) * 1e-3
+    np.testing.assert_allclose(kinematics.jacobian(q, planning._BODY_XI, D) @ u_run * [0, 1, 1], 0.0, atol=1e-15)
+    A = _hull_rows(q, c, v, safety)
+    assert A.shape[0] >= 5
+    assert np.all(A @ u_side > 0.0)
+    np.testing.assert_allclose(A @ u_run, 0.0, atol=1e-12)
+    A_full = _hull_rows(q, c, v, dataclasses.replace(safety, hull_lateral=False))
+    assert np.all(A_full @ u_run > 1e-6)
+
+
+def test_the_hull_sends_the_whole_body_to_one_side():
+    """The arm at the crossings' target pose (bent toward +x +y) and a path
+    along +x level with its middle at y = 2 mm, which the slanted body straddles
+    (its points below the path's height are on the -y side, those above on +y):
+    the stretched hull pushes every constrained point toward the same side
+    (+y, that of the level points' mean offset); the round hull pushes them
+    apart (each to its own side, some up or down)."""
+    q = crossings.target_tendons()
+    c, v = [-0.05, 0.002, 0.05], [0.01, 0.0, 0.0]
+    safety = dataclasses.replace(SAFETY, activation=0.02)
+    u_side = np.array([-2.0, 1.0, 1.0]) * 1e-3  # bends toward +y
+    A = _hull_rows(q, c, v, safety)
+    assert A.shape[0] >= 5 and np.all(A @ u_side > 0.0)
+    A_round = _hull_rows(q, c, v, dataclasses.replace(safety, hull_stretch=0.0))
+    assert A_round.shape[0] > 0 and np.any(A_round @ u_side < 0.0)
+
+
+@pytest.mark.slow
+def test_safe_clears_a_head_on_crossing_that_the_round_hull_did_not():
+    """crossing-1-35 (xi 0.51, head-on 3.9 mm off the backbone, 8.8 mm/s):
+    with the round hull and full side rows the body ran ahead of the obstacle
+    into the length limits and was hit (-0.71 mm, 32 ticks); the stretched
+    one-sided hull takes it across, outside the margin."""
+    sc = crossings.random_crossings(1, n=36, feasible_only=True)[35]
+    assert sc.name == "crossing-1-35" and "offset -3.9 mm" in sc.description
+    r = run_summary(sc)
+    assert r["collisions"] == 0 and r["nonfinite"] == 0
+    assert r["min_clearance"] > SAFETY.margin
+    assert r["final_error"] < 0.002
+
+
 # --------------------------------------------------------------------------
 # closed loop
 
