@@ -161,7 +161,9 @@ class SafetyParams:
     """Look-ahead of the hull barrier in front of a moving obstacle, s: the
     hull's apex is |v| lookahead ahead of the inflated sphere (0 disables).
     Longer makes the arm step aside earlier and less along the obstacle's
-    path (measured on 40 random crossings: 2 s -> 3 collide, 4 s -> 1)."""
+    path (measured on 40 random crossings with the round hull, before
+    hull_stretch and hull_lateral: 0 s -> 4 collide, 2 s -> 3, 4 s -> 1; with
+    them, 0 of 150 feasible crossings over seeds 0-3 collide at 4 s)."""
     hull_stretch: float = 1.0
     """Stretch of the look-ahead hull's cross-section across the obstacle's path
     (along v_hat x (v_hat x z), vertical for horizontal travel), in units of the

@@ -147,20 +147,30 @@ def settle_time(t, err, tol):
     return float(t[bad[-1] + 1])
 
 
-def test_zero_input_settles_around_one_second():
-    """Fig. 5: the paper reports the state and tip estimates reach the truth
-    'around t = 1 s' from a random initial estimate (x0 ~ N(q0, P0 = 1e-4 I))."""
+def zero_input_settle_times(seeds, **estimator):
     tip_settle, state_settle = [], []
-    for seed in range(10):
-        ticks = Simulation(zero_input(seed)).run()
+    for seed in seeds:
+        ticks = Simulation(zero_input(seed, **estimator)).run()
         t = np.array([k.t for k in ticks])
         tip_err = np.array([np.linalg.norm(k.tip_est - k.tip_true) for k in ticks])
         state_err = np.array([np.max(np.abs(k.q_est - k.q_true)) for k in ticks])
         tip_settle.append(settle_time(t, tip_err, 1e-3))
         state_settle.append(settle_time(t, state_err, 5e-4))
     assert all(s is not None for s in tip_settle + state_settle)
-    assert np.median(tip_settle) <= 1.0 and max(tip_settle) <= 2.0
-    assert np.median(state_settle) <= 1.5 and max(state_settle) <= 3.0
+    return np.array(tip_settle), np.array(state_settle)
+
+
+def test_zero_input_settles_around_one_second():
+    """Fig. 5: the paper reports the state and tip estimates reach the truth
+    'around t = 1 s' from a random initial estimate (x0 ~ N(q0, P0 = 1e-4 I)).
+    The paper's filter (eq. 22 single pass, Table I's R) does that here; the
+    default iterated filter with R = sigma^2 settles within the first ticks."""
+    tip, state = zero_input_settle_times(range(10), iterations=1, R=2.5e-7)
+    assert np.median(tip) <= 1.0 and tip.max() <= 2.0, tip
+    assert np.median(state) <= 1.5 and state.max() <= 3.0, state
+    assert np.median(tip) >= 0.1  # it does take a while: not settled at the first update
+    tip, state = zero_input_settle_times(range(10))
+    assert tip.max() <= 0.1 and state.max() <= 0.1, (tip, state)
 
 
 def mean_nees_nis_at(times, runs, **scenario_changes):
