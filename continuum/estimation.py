@@ -66,8 +66,10 @@ class TendonEKF:
     nis_window : number of recent ticks the windowed NIS averages over.
     iterations : passes of the measurement update; 1 is eq. (22), more is the
         iterated EKF (stops early once a pass moves the state by < ``tol``).
-    tol : step (m, max over tendons) below which the iteration stops; at 1 um
-        the re-linearisation would move the state by about |step|^2 / d = 1e-10 m.
+    tol : step (m, max over tendons) below which the iteration stops. After a
+        step of 10 um a re-linearisation would move the state by about
+        |step|^2 / d = 7e-9 m, a thousandth of the steady-state std; steady-state
+        corrections are a few um, so such ticks take one pass.
     """
 
     def __init__(
@@ -80,7 +82,7 @@ class TendonEKF:
         d: float = 0.0134,
         nis_window: int = 40,
         iterations: int = 1,
-        tol: float = 1e-6,
+        tol: float = 1e-5,
     ):
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (3,) or not np.all(np.isfinite(x0)):
