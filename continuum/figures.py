@@ -67,10 +67,11 @@ def plot_tendons(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     fig = _new("tendons.png")
     axes = fig.subplots(3, 1, sharex=True)
     t = arrays["t"]
-    t_est = np.concatenate([t[:1], t])
-    q_est = np.concatenate([arrays["q_prior"][:1], arrays["q_est"]]) if "q_prior" in arrays else arrays["q_est"]
-    if "q_prior" not in arrays:
-        t_est = t
+    if "q_prior" in arrays:  # start the estimate's line at the initial guess
+        t_est = np.concatenate([t[:1], t])
+        q_est = np.concatenate([arrays["q_prior"][:1], arrays["q_est"]])
+    else:
+        t_est, q_est = t, arrays["q_est"]
     for i, ax in enumerate(axes):
         ax.plot(t, arrays["q_true"][:, i] * _MM, color=_TRUE, lw=1.8, label="true")
         ax.plot(t_est, q_est[:, i] * _MM, color=_EST, lw=1.2, ls="--", label="estimated (EKF)")
