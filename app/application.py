@@ -40,6 +40,7 @@ from .controls import PAPER_VALUES, Controls, Settings, settings_from_scenario
 from .gui import Gui, build_gui
 from .loop import LoopThread
 from .scene import SceneView
+from .security import ConnectionGuard, RenderSlots, guarded_viser_server, request_render
 
 __all__ = ["App"]
 
@@ -48,6 +49,8 @@ log = logging.getLogger("continuum.app")
 PLOT_WINDOW = 20.0  # s of history in the plots
 READOUT_PERIOD = 0.25  # s between read-out refreshes
 PLOT_PERIOD = 0.5  # s between plot refreshes
+MAX_SCREENSHOTS = 2  # screenshots in progress at once, over all browsers
+SCREENSHOT_TIMEOUT = 30.0  # s a browser has to return its render
 NEW_OBSTACLE = ObstacleSpec(radius=0.005, position=(0.045, -0.035, 0.06), velocity=(0.0, 0.0, 0.0))
 
 
@@ -99,14 +102,17 @@ class App:
 
     def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 8080,
                  output_dir="continuum-output", seed: Optional[int] = None, paused: bool = False,
-                 verbose: bool = False):
+                 verbose: bool = False, token: Optional[str] = None, require_token: Optional[bool] = None):
+        """``token`` / ``require_token``: see :class:`~app.security.ConnectionGuard`
+        (a token is required, and made up if not given, when ``host`` is not loopback)."""
         self.output_dir = Path(output_dir)
         self.scenario_name = scenario.name
         self.sim = Simulation(scenario, seed=seed)
         self.dt = float(scenario.dt)
         self.controls = Controls(settings_from_scenario(scenario, paused=paused))
         self._applied: Settings = self.controls.settings
-        self.server = viser.ViserServer(host=host, port=port, label="continuum-app", verbose=verbose)
+        self.guard = ConnectionGuard(host, token=token, require_token=require_token)
+        self.server = guarded_viser_server(self.guard, host=host, port=port, label="continuum-app", verbose=verbose)
         self.scene = SceneView(self.server, self.controls, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
         names = builtin_names()
         self.gui: Gui = build_gui(self.server, self, names, scenario.name)
@@ -126,8 +132,7 @@ class App:
         self._recording: Optional[_Recording] = None
         self._savers: List[threading.Thread] = []
         self._status_lines: deque = deque(maxlen=4)
-        self._screenshots_in_progress: set = set()
-        self._shot_lock = threading.Lock()
+        self._shots = RenderSlots(MAX_SCREENSHOTS)
         self.error: Optional[str] = None
         self.last_recording: List[Path] = []
         self._stopped = threading.Event()
@@ -147,7 +152,8 @@ class App:
         host = self.host
         if host in ("0.0.0.0", "::", ""):
             host = "127.0.0.1"
-        return f"http://{host}:{self.port}"
+        url = f"http://{host}:{self.port}"
+        return url if self.guard.token is None else f"{url}/?token={self.guard.token}"
 
     def start(self) -> "App":
         self.loop.start()
@@ -235,11 +241,13 @@ class App:
     def recording(self) -> bool:
         return self._recording is not None
 
-    # ---- screenshots (viser's callback pool, never the loop thread) -------------------
-    def screenshot(self, client: viser.ClientHandle, timeout: float = 30.0) -> Path:
+    # ---- screenshots (their own short-lived threads, never the loop thread) --------------
+    def screenshot(self, client: viser.ClientHandle, timeout: float = SCREENSHOT_TIMEOUT) -> Path:
         """Render ``client``'s view, save it as a PNG under --output-dir and offer
-        it to that browser. Raises TimeoutError / RuntimeError if the browser
-        does not deliver (closed, hung)."""
+        it to that browser (blocks up to ``timeout`` s). Raises TimeoutError /
+        RuntimeError if the browser does not deliver (closed, hung), ValueError
+        if its reply is refused (not a PNG, larger than asked, over 20 MB) before
+        it is decoded."""
         if threading.current_thread() is self.loop:
             raise RuntimeError("screenshot() must not run on the loop thread")
         import imageio.v3 as iio
@@ -249,7 +257,8 @@ class App:
         # One request with a generous timeout: a software-rendered browser takes
         # 1-3 s (much longer on a loaded machine), and re-asking would only
         # queue more renders in it.
-        image = client.get_render(height, width, transport_format="png", timeout=timeout)
+        png = request_render(client, height, width, fmt="png", timeout=timeout)
+        image = iio.imread(io.BytesIO(png), extension=".png")
         buf = io.BytesIO()
         iio.imwrite(buf, viz.flatten_alpha(image), extension=".png")
         data = buf.getvalue()
@@ -262,25 +271,35 @@ class App:
             log.warning("could not offer %s to client %s", path.name, client.client_id)
         return path
 
-    def screenshot_for(self, client: viser.ClientHandle) -> Optional[Path]:
-        """The Screenshot button: one at a time per browser, failures reported
-        (a browser closing mid-screenshot is just logged)."""
-        with self._shot_lock:
-            if client.client_id in self._screenshots_in_progress:
-                return None
-            self._screenshots_in_progress.add(client.client_id)
-        t0 = time.monotonic()
-        try:
-            path = self.screenshot(client)
-        except Exception as exc:
-            log.warning("screenshot for client %s failed: %s", client.client_id, exc)
-            self._status(f"screenshot failed: {exc}")
+    def screenshot_for(self, client: viser.ClientHandle,
+                       timeout: float = SCREENSHOT_TIMEOUT) -> Optional[threading.Thread]:
+        """The Screenshot button: starts :meth:`screenshot` on its own thread and
+        returns that thread at once (so viser's callback pool is not held while
+        the browser renders); None when refused: this browser already has one in
+        progress, or MAX_SCREENSHOTS are. Failures are reported in the status."""
+        if not self._shots.acquire(client.client_id):
+            self._status("screenshot refused: one is already in progress")
             return None
-        finally:
-            with self._shot_lock:
-                self._screenshots_in_progress.discard(client.client_id)
-        self._status(f"screenshot saved: `{path}` ({time.monotonic() - t0:.1f} s)")
-        return path
+
+        def run() -> None:
+            t0 = time.monotonic()
+            try:
+                path = self.screenshot(client, timeout)
+            except Exception as exc:
+                log.warning("screenshot for client %s failed: %s", client.client_id, exc)
+                self._status(f"screenshot failed: {exc}")
+                return
+            finally:
+                self._shots.release(client.client_id)
+            self._status(f"screenshot saved: `{path}` ({time.monotonic() - t0:.1f} s)")
+
+        thread = threading.Thread(target=run, name=f"continuum-screenshot-{client.client_id}", daemon=True)
+        try:
+            thread.start()
+        except RuntimeError:  # no thread to be had: give the slot back
+            self._shots.release(client.client_id)
+            raise
+        return thread
 
     # ---- the loop thread --------------------------------------------------------------
     def _status(self, line: str) -> None:

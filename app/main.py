@@ -1,11 +1,16 @@
 """``continuum-app``: the browser app (also ``python -m app``).
 
-    continuum-app [--host 127.0.0.1] [--port 8080] [--scenario NAME|FILE] [--output-dir DIR]
+    continuum-app [--host 127.0.0.1] [--port 8080] [--token TOKEN] [--scenario NAME|FILE] [--output-dir DIR]
 
 Serves the live estimate/plan loop in viser and prints the URL actually
 served (viser moves to the next free port when the port is taken). Ctrl-C
 ends it: the loop thread is stopped and joined, a recording in progress is
 saved, the server is stopped.
+
+Only the app's own page may open its websocket (the Origin is checked). When
+served on anything but loopback, or with ``--token``, every request also needs
+the secret token in the printed URL (``?token=...``; a new one each start
+unless ``--token`` sets it).
 """
 
 from __future__ import annotations
@@ -31,6 +36,9 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to serve on (default 127.0.0.1; 0.0.0.0 opens the app to every network)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    p.add_argument("--token", default=None,
+                   help="secret the URL must carry (8-512 characters A-Z a-z 0-9 . _ ~ -); required, and made up "
+                        "when not given, if --host is not loopback")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO,
                    help=f"built-in scenario name or TOML file (default {DEFAULT_SCENARIO})")
     p.add_argument("--output-dir", default="continuum-output",
@@ -54,6 +62,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if not (0 <= args.port <= 65535):
         print(f"continuum-app: --port must be 0-65535; got {args.port}", file=sys.stderr)
         return 2
+    if args.token is not None:
+        from .security import validate_token
+
+        try:
+            validate_token(args.token)
+        except ValueError as exc:
+            print(f"continuum-app: {exc}", file=sys.stderr)
+            return 2
     try:
         from pathlib import Path
 
@@ -67,7 +83,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     try:
         app = App(scenario, host=args.host, port=args.port, output_dir=out, paused=args.paused,
-                  verbose=args.verbose)
+                  verbose=args.verbose, token=args.token)
     except OSError as exc:
         print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2
@@ -75,6 +91,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f"continuum-app: scenario {scenario.name!r} at {app.url}  (Ctrl-C to stop)", flush=True)
     if args.host in ("0.0.0.0", "::"):
         print(f"continuum-app: listening on every interface ({args.host}), port {app.port}", flush=True)
+    if app.guard.token is not None:
+        print("continuum-app: warning: anyone on the network who has this URL (with its token) can drive the arm",
+              flush=True)
 
     done = threading.Event()
 
