@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import math
 import re
-import threading
 import time
 
 import msgspec
@@ -186,16 +185,19 @@ def test_a_second_browser_watches_too_and_closing_it_mid_screenshot_breaks_nothi
     assert sum(is_tick_frame(f) for _, f in other.frames[n:]) >= 10
     assert len(app.server.get_clients()) >= 2
 
-    result = {}
-    shooter = threading.Thread(target=lambda: result.update(path=app.screenshot_for(other.client)))
-    shooter.start()
+    out = app.output_dir
+    before = set(out.glob("screenshot-*.png")) if out.exists() else set()
+    shooter = app.screenshot_for(other.client)  # the button's call: returns at once with its thread
+    assert shooter is not None
     other.wait(0.2)
     other.page.close()  # gone before it could answer
     end = time.monotonic() + 40
     while shooter.is_alive() and time.monotonic() < end:
         page.wait(0.2)
-    assert not shooter.is_alive(), "the screenshot call did not return after its browser left"
-    assert result["path"] is None or result["path"].exists()
+    assert not shooter.is_alive(), "the screenshot did not end after its browser left"
+    new = set(out.glob("screenshot-*.png")) - before if out.exists() else set()
+    status = app.gui.status.content
+    assert ("screenshot failed" in status and not new) or ("screenshot saved" in status and len(new) == 1)
 
     # everything goes on: the loop ticks, the first browser still gets updates
     k = app.ticks
