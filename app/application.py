@@ -152,7 +152,7 @@ class App:
         host = self.host
         if host in ("0.0.0.0", "::", ""):
             host = "127.0.0.1"
-        url = f"http://{host}:{self.port}"
+        url = f"http://[{host}]:{self.port}" if ":" in host else f"http://{host}:{self.port}"
         return url if self.guard.token is None else f"{url}/?token={self.guard.token}"
 
     def start(self) -> "App":
@@ -278,7 +278,7 @@ class App:
         the browser renders); None when refused: this browser already has one in
         progress, or MAX_SCREENSHOTS are. Failures are reported in the status."""
         if not self._shots.acquire(client.client_id):
-            self._status("screenshot refused: one is already in progress")
+            self._status(f"screenshot refused: one per browser and {MAX_SCREENSHOTS} in all at a time")
             return None
 
         def run() -> None:

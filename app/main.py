@@ -20,9 +20,9 @@ import logging
 import signal
 import sys
 import threading
-from typing import Optional, Sequence
+from typing import List, Optional, Sequence
 
-__all__ = ["main", "parse_args", "DEFAULT_SCENARIO"]
+__all__ = ["main", "parse_args", "banner", "DEFAULT_SCENARIO"]
 
 #: An obstacle crossing the middle of the body, with a target (Fig. 8a).
 DEFAULT_SCENARIO = "obstacle-mid-x"
@@ -46,6 +46,17 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     p.add_argument("--paused", action="store_true", help="start paused")
     p.add_argument("--verbose", action="store_true", help="log more (and show viser's own banner)")
     return p.parse_args(argv)
+
+
+def banner(app, host: str, scenario_name: str) -> List[str]:
+    """The lines printed once the app serves: its URL (with the token, if
+    any), and a warning when it is reachable from the network."""
+    lines = [f"continuum-app: scenario {scenario_name!r} at {app.url}  (Ctrl-C to stop)"]
+    if host in ("0.0.0.0", "::"):
+        lines.append(f"continuum-app: listening on every interface ({host}), port {app.port}")
+    if not app.guard.loopback:
+        lines.append("continuum-app: warning: anyone on the network who has this URL can drive the arm")
+    return lines
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -88,12 +99,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2
     app.start()
-    print(f"continuum-app: scenario {scenario.name!r} at {app.url}  (Ctrl-C to stop)", flush=True)
-    if args.host in ("0.0.0.0", "::"):
-        print(f"continuum-app: listening on every interface ({args.host}), port {app.port}", flush=True)
-    if app.guard.token is not None:
-        print("continuum-app: warning: anyone on the network who has this URL (with its token) can drive the arm",
-              flush=True)
+    for line in banner(app, args.host, scenario.name):
+        print(line, flush=True)
 
     done = threading.Event()
 

@@ -223,7 +223,7 @@ def test_token_mode_admits_the_tokened_url_and_its_cookie(token_app):
     assert state == "open"
 
 
-def test_cli_token_is_printed_in_the_url_with_a_warning(tmp_path):
+def test_cli_token_is_printed_in_the_url(tmp_path):
     port = free_port()
     p = subprocess.Popen([sys.executable, "-m", "app", "--port", str(port), "--token", "my-secret-token",
                           "--scenario", "zero-input", "--paused", "--output-dir", str(tmp_path)],
@@ -231,17 +231,33 @@ def test_cli_token_is_printed_in_the_url_with_a_warning(tmp_path):
     try:
         lines = []
         end = time.monotonic() + 90
-        while time.monotonic() < end and not any("warning" in ln for ln in lines):
+        while time.monotonic() < end and not any("?token=" in ln for ln in lines):
             line = p.stdout.readline()
             if not line:
                 break
             lines.append(line)
         text = "".join(lines)
         assert f"http://127.0.0.1:{port}/?token=my-secret-token" in text, p.stderr.read() if p.poll() else text
-        assert "anyone on the network who has this URL" in text
+        assert "warning" not in text  # loopback: not reachable from the network
     finally:
         p.send_signal(2)
         p.wait(30)
+
+
+def test_the_banner_warns_when_the_app_is_open_to_the_network():
+    from app.main import banner
+
+    class Served:
+        port = 8080
+        url = "http://127.0.0.1:8080/?token=abc-def-ghi"
+
+        def __init__(self, host):
+            self.guard = ConnectionGuard(host, token="abc-def-ghi")
+
+    lines = banner(Served("0.0.0.0"), "0.0.0.0", "demo")
+    assert lines[0] == "continuum-app: scenario 'demo' at http://127.0.0.1:8080/?token=abc-def-ghi  (Ctrl-C to stop)"
+    assert lines[-1] == "continuum-app: warning: anyone on the network who has this URL can drive the arm"
+    assert not any("warning" in ln for ln in banner(Served("127.0.0.1"), "127.0.0.1", "demo"))
 
 
 def test_cli_bad_token_is_one_line_and_exit_2(tmp_path):
