@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import io
 import queue
 import socket
 import struct
@@ -27,7 +26,6 @@ from websockets.sync.client import connect
 import viser
 from viser import _messages
 
-from app import security
 from app.application import App
 from app.security import (MAX_RENDER_BYTES, ConnectionGuard, RenderSlots, check_render_reply,
                           guarded_viser_server, image_size, is_loopback, request_render, validate_token)
