@@ -7,8 +7,9 @@ Threads:
   steps the simulation and sends the tick's scene updates in one
   ``server.atomic()``;
 - viser's **callback pool** runs the GUI and gizmo callbacks: they call the
-  action methods below, which only write the snapshot (:class:`~app.controls.Controls`),
-  except :meth:`App.screenshot` which waits on its browser there;
+  action methods below, which only write the snapshot (:class:`~app.controls.Controls`);
+- a short-lived **screenshot thread** per Screenshot click (at most
+  ``MAX_SCREENSHOTS``, one per browser) waits for that browser's render;
 - a short-lived **saver thread** per finished recording compresses and writes
   the files, so that the loop never waits on it.
 """
