@@ -4,13 +4,16 @@
 
     continuum-sim list
     continuum-sim run SCENARIO [--seed N] [--planner safe|paper|none] [--paper]
-                      [--duration S] [--out DIR] [--json]
+                      [--duration S] [--out DIR [--overwrite]] [--json]
 
 SCENARIO is a built-in name (``continuum-sim list``) or a TOML file. ``--paper``
 applies :func:`continuum.scenarios.paper_preset` (planner ``paper`` and
 Table I's values); an explicit ``--planner`` is applied after it. ``--out DIR``
-writes ``timeseries.csv``, ``timeseries.npz``, the PNG figures and
-``summary.json``; ``--json`` prints the summary as one JSON object on stdout.
+writes ``timeseries.csv``, ``timeseries.npz``, the PNG figures,
+``summary.json``, ``scenario.toml`` and a marker file ``.continuum-sim``; an
+existing non-empty DIR is written into only if it holds that marker (it is an
+earlier output) or with ``--overwrite``. ``--json`` prints the summary as one
+JSON object on stdout.
 
 Exit status: 0 on success, 2 for any mistake in the command line or the
 scenario (one line on stderr: ``continuum-sim: error: <file>: <key>: <problem>``),
@@ -25,6 +28,7 @@ import argparse
 import json
 import math
 import os
+import stat
 import sys
 import time
 from pathlib import Path
@@ -36,6 +40,10 @@ from .params import PLANNERS
 __all__ = ["main", "build_parser", "format_table"]
 
 PROG = "continuum-sim"
+#: The file ``--out`` writes first into its directory: a non-empty directory
+#: is written into again only if it holds this file (or with ``--overwrite``).
+OUTPUT_MARKER = ".continuum-sim"
+OUTPUT_MARKER_TEXT = f"This directory holds the output of {PROG} run; {PROG} may overwrite its files.\n"
 #: Seconds between progress lines when stderr is not a terminal.
 PROGRESS_EVERY_S = 5.0
 #: Seconds between in-place progress updates on a terminal.
@@ -90,7 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--planner", choices=PLANNERS, help="override the scenario's planner")
     run.add_argument("--paper", action="store_true", help="the paper's preset: planner 'paper' and Table I's values")
     run.add_argument("--duration", type=_duration, metavar="S", help="override the duration, s")
-    run.add_argument("--out", metavar="DIR", help="write timeseries.csv/.npz, figures and summary.json here")
+    run.add_argument("--out", metavar="DIR",
+                     help=f"write timeseries.csv/.npz, figures, summary.json, scenario.toml and a marker file "
+                          f"{OUTPUT_MARKER} into this directory (created if missing); a non-empty directory "
+                          f"without {OUTPUT_MARKER} is refused unless --overwrite")
+    run.add_argument("--overwrite", action="store_true",
+                     help=f"with --out: write into a non-empty directory that has no {OUTPUT_MARKER} file "
+                          f"(files of the same names are replaced)")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     return parser
 
@@ -165,15 +179,45 @@ def _cmd_list(out) -> int:
     return 0
 
 
-def _prepare_out(out_dir: Optional[str]) -> Optional[Path]:
+def _prepare_out(out_dir: Optional[str], overwrite: bool) -> Optional[Path]:
+    """The ``--out`` directory, created if missing. Refused (UsageError): an
+    empty path, a path that exists and is not a directory, and a non-empty
+    directory without :data:`OUTPUT_MARKER` (not an earlier output of this
+    tool) unless ``overwrite``."""
     if out_dir is None:
+        if overwrite:
+            raise UsageError("--overwrite: only together with --out DIR")
         return None
+    if out_dir == "":
+        raise UsageError("--out: must be a directory path; got ''")
     path = Path(out_dir)
     try:
+        info = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        info = None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise UsageError(f"--out: cannot use {out_dir!r}: {getattr(exc, 'strerror', None) or exc}") from None
+    if info is not None and not stat.S_ISDIR(info.st_mode):
+        raise UsageError(f"--out: {out_dir!r} exists and is not a directory")
+    if info is not None:
+        if not overwrite and _has_entries(path) and not (path / OUTPUT_MARKER).is_file():
+            raise UsageError(f"--out: {out_dir!r} is not empty and is not an earlier output of {PROG} "
+                             f"(no {OUTPUT_MARKER} file); give --overwrite to write into it anyway")
+        return path
+    try:
         path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
+    except (OSError, ValueError) as exc:
         raise UsageError(f"--out: cannot create directory {out_dir!r}: {exc.strerror or exc}") from None
     return path
+
+
+def _has_entries(path: Path) -> bool:
+    """Whether a directory holds anything (hidden files count)."""
+    try:
+        with os.scandir(path) as entries:
+            return next(entries, None) is not None
+    except OSError as exc:
+        raise UsageError(f"--out: cannot list directory {str(path)!r}: {exc.strerror or exc}") from None
 
 
 def _cmd_run(args, out, err) -> int:
@@ -182,7 +226,7 @@ def _cmd_run(args, out, err) -> int:
         scenario = scenarios.paper_preset(scenario)
     scenario = scenarios.with_overrides(scenario, args.scenario, seed=args.seed,
                                         planner=args.planner, duration=args.duration)
-    out_dir = _prepare_out(args.out)  # before the run: a bad --out fails fast
+    out_dir = _prepare_out(args.out, args.overwrite)  # before the run: a bad --out fails fast
 
     from .simulation import Simulation
 
@@ -233,6 +277,7 @@ def _write_outputs(out_dir: Path, recorder, scenario, summary: dict) -> None:
     from . import figures  # matplotlib only when figures are asked for
 
     try:
+        (out_dir / OUTPUT_MARKER).write_text(OUTPUT_MARKER_TEXT)  # first: a later run may write here again
         recorder.save_csv(out_dir / "timeseries.csv")
         recorder.save_npz(out_dir / "timeseries.npz")
         figures.write_figures(recorder.arrays(), scenario, out_dir)

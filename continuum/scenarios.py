@@ -10,6 +10,11 @@ Every problem is reported as a :class:`ScenarioError` whose text is one line
 ``<file>: <key>: <problem>``, the key dotted as in the file
 (``estimator.R``, ``obstacles[1].velocity``; obstacles count from 0).
 
+Only a regular file of at most :data:`MAX_FILE_BYTES` is read (a FIFO or a
+device is refused without reading from it); the text is UTF-8, a byte-order
+mark allowed; integers must fit TOML's 64 bits and arrays and tables nest at
+most :data:`MAX_NESTING` deep.
+
 Layout (all tables optional)::
 
     name, description, duration, dt, seed, planner        top level
@@ -24,10 +29,14 @@ Layout (all tables optional)::
 
 from __future__ import annotations
 
+import codecs
 import dataclasses
 import difflib
+import errno
 import json
 import math
+import os
+import stat
 import sys
 from importlib import resources
 from pathlib import Path
@@ -55,6 +64,8 @@ __all__ = [
     "ScenarioError",
     "BUILTIN_NAMES",
     "MAX_STEPS",
+    "MAX_FILE_BYTES",
+    "MAX_NESTING",
     "COVARIANCE_RANGE",
     "builtin_names",
     "builtin_path",
@@ -71,6 +82,16 @@ BUILTIN_NAMES: Tuple[str, ...] = ("zero-input", "circle", "obstacle-tip", "obsta
 
 #: Longest run a scenario may ask for, in ticks (duration / dt).
 MAX_STEPS = 10_000_000
+
+#: Largest scenario file read, bytes (1 MiB; a scenario is a few hundred bytes).
+MAX_FILE_BYTES = 1 << 20
+
+#: Deepest nesting of arrays and tables a scenario file may have (waypoints
+#: inside [[obstacles]] need 4).
+MAX_NESTING = 32
+
+#: TOML's integer range (64-bit signed).
+INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
 
 #: Covariance eigenvalues a file may give, m^2: beyond these the filter's
 #: arithmetic overflows or underflows (P0 = 1e300 crashes the EKF's S inverse).
@@ -512,14 +533,113 @@ def _unknown_name_message(name: str) -> str:
 
 
 def _read_toml(src: str, data: bytes) -> Mapping[str, Any]:
+    """The TOML document in ``data`` (UTF-8, an optional byte-order mark),
+    checked as a TOML reader must: integers within 64 bits, arrays and
+    tables nested at most :data:`MAX_NESTING` deep. Raises ScenarioError."""
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8):]
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioError(src, None, f"not UTF-8 text (byte {exc.start})") from None
     try:
-        return tomllib.loads(text)
+        document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(src, None, f"invalid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses once per level of arrays and inline tables
+        raise ScenarioError(src, None, _TOO_DEEP) from None
+    except ValueError as exc:  # TOMLDecodeError is caught above
+        if "integer string conversion" not in str(exc):  # Python's limit on the digits of an int
+            raise ScenarioError(src, None, "invalid TOML: a value that cannot be read") from None
+        raise ScenarioError(src, None, f"invalid TOML: an integer with too many digits; {_INT64_RANGE}") from None
+    _check_document(src, document)
+    return document
+
+
+_TOO_DEEP = f"arrays or tables nested more than {MAX_NESTING} levels deep"
+_INT64_RANGE = f"TOML integers are 64-bit, from {INT64_MIN} to {INT64_MAX}"
+
+
+def _dotted(parent: str, name) -> str:
+    """The key of a child value as messages write it: ``robot.d``, ``obstacles[1]``."""
+    if isinstance(name, int):
+        return f"{parent}[{name}]"
+    return f"{parent}.{name}" if parent else str(name)
+
+
+def _check_document(src: str, document: Mapping[str, Any]) -> None:
+    """Every integer within TOML's 64 bits, no value nested deeper than
+    MAX_NESTING (iteratively: a deep document must not exhaust the stack)."""
+    stack = [("", document, 0)]
+    while stack:
+        key, value, depth = stack.pop()
+        if isinstance(value, int) and not isinstance(value, bool):
+            if not INT64_MIN <= value <= INT64_MAX:
+                raise ScenarioError(src, key or None, f"integer out of range; {_INT64_RANGE}")
+        elif isinstance(value, (dict, list)):
+            if depth > MAX_NESTING:
+                raise ScenarioError(src, key or None, _TOO_DEEP)
+            items = value.items() if isinstance(value, dict) else enumerate(value)
+            stack.extend((_dotted(key, name), child, depth + 1) for name, child in reversed(list(items)))
+
+
+def _read_regular_file(src: str, path: Path) -> bytes:
+    """The bytes of ``path`` if it is a regular file of at most
+    :data:`MAX_FILE_BYTES`. A FIFO, device, socket or directory is refused
+    without reading from it: the file is opened non-blocking (a FIFO without a
+    writer does not block the open) and checked with fstat before any read.
+    Raises ScenarioError (messages say what is wrong, never more)."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise ScenarioError(src, None, "no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(src, None, "is a directory, not a scenario file") from None
+    except PermissionError:
+        raise ScenarioError(src, None, "cannot read: permission denied") from None
+    except ValueError:  # a NUL byte in the path
+        raise ScenarioError(src, None, "not a valid file name") from None
+    except OSError as exc:
+        if exc.errno == errno.ENXIO:  # a socket, or a device without its driver
+            raise ScenarioError(src, None, "not a regular file; a scenario must be a regular file") from None
+        raise ScenarioError(src, None, f"cannot read: {exc.strerror or type(exc).__name__}") from None
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise ScenarioError(src, None, "is a directory, not a scenario file")
+        if not stat.S_ISREG(info.st_mode):
+            raise ScenarioError(src, None, f"not a regular file ({_file_kind(info.st_mode)}); "
+                                           f"a scenario must be a regular file")
+        if info.st_size > MAX_FILE_BYTES:
+            raise ScenarioError(src, None, _too_large(f"{info.st_size} bytes"))
+        chunks, size = [], 0
+        while size <= MAX_FILE_BYTES:  # at most MAX_FILE_BYTES + 1 bytes, whatever st_size says
+            chunk = os.read(fd, MAX_FILE_BYTES + 1 - size)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(src, None, _too_large(f"more than {MAX_FILE_BYTES} bytes"))
+        return b"".join(chunks)
+    except OSError as exc:
+        raise ScenarioError(src, None, f"cannot read: {exc.strerror or type(exc).__name__}") from None
+    finally:
+        os.close(fd)
+
+
+def _file_kind(mode: int) -> str:
+    """What a non-regular file is, for messages."""
+    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "a special file"
+
+
+def _too_large(size: str) -> str:
+    return f"too large: {size}; a scenario file may be at most {MAX_FILE_BYTES} bytes (1 MiB)"
 
 
 def _looks_like_path(text: str) -> bool:
@@ -531,7 +651,9 @@ def load_scenario(name_or_path: Union[str, Path]) -> Scenario:
 
     A bare name that is a built-in wins over a file of that name in the
     working directory (give ``./name`` for the file). A file without ``name``
-    is named after its stem. Raises :class:`ScenarioError`.
+    is named after its stem. Only a regular file of at most
+    :data:`MAX_FILE_BYTES` is read (UTF-8, a byte-order mark allowed).
+    Raises :class:`ScenarioError`.
     """
     if isinstance(name_or_path, str) and name_or_path in BUILTIN_NAMES:
         ref = builtin_path(name_or_path)
@@ -540,14 +662,7 @@ def load_scenario(name_or_path: Union[str, Path]) -> Scenario:
     if not isinstance(name_or_path, Path) and not _looks_like_path(text):
         raise ScenarioError(text, None, _unknown_name_message(text))
     path = Path(text)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(text, None, "no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(text, None, "is a directory, not a scenario file") from None
-    except OSError as exc:
-        raise ScenarioError(text, None, f"cannot read: {exc.strerror or exc}") from None
+    data = _read_regular_file(text, path)
     return parse_scenario(_read_toml(text, data), text, path.stem)
 
 

@@ -161,3 +161,77 @@ def test_progress_line_updates_in_place_on_a_terminal(monkeypatch):
     text = err.getvalue()
     assert text.count("\r") == 10 and text.endswith("\n") and text.count("\n") == 1
     assert "10/10 steps (100 %" in text
+
+
+# --------------------------------------------------------------------------
+# --out: a directory path; a non-empty directory only if it is an earlier output
+
+
+def test_out_empty_path_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", "")
+    assert status == 2 and out == ""
+    assert err.splitlines() == ["continuum-sim: error: --out: must be a directory path; got ''"]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_out_that_is_a_file_is_refused(tmp_path):
+    existing = tmp_path / "summary.json"
+    existing.write_text("mine")
+    status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(existing), "--overwrite")
+    assert status == 2 and out == ""
+    assert err.splitlines() == [f"continuum-sim: error: --out: {str(existing)!r} exists and is not a directory"]
+    assert existing.read_text() == "mine"
+
+
+def test_out_into_a_foreign_non_empty_directory_needs_overwrite(tmp_path):
+    mine = tmp_path / "notes.txt"
+    mine.write_text("keep")
+    status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(tmp_path))
+    assert status == 2 and out == ""
+    assert len(err.splitlines()) == 1
+    assert err.startswith(f"continuum-sim: error: --out: {str(tmp_path)!r} is not empty and is not an earlier "
+                          f"output of continuum-sim (no .continuum-sim file); give --overwrite")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(tmp_path), "--overwrite", "--json")
+    assert status == 0, err
+    assert mine.read_text() == "keep"
+    assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 4
+    assert (tmp_path / ".continuum-sim").is_file()
+
+
+def test_a_hidden_file_makes_a_directory_non_empty(tmp_path):
+    (tmp_path / ".git").mkdir()
+    status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(tmp_path))
+    assert status == 2 and "is not empty" in err
+    assert [p.name for p in tmp_path.iterdir()] == [".git"]
+
+
+def test_out_rewrites_its_own_earlier_output(tmp_path):
+    out_dir = tmp_path / "run"
+    status, _, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(out_dir), "--json")
+    assert status == 0, err
+    assert (out_dir / ".continuum-sim").is_file()
+    assert json.loads((out_dir / "summary.json").read_text())["steps"] == 4
+    status, _, err = run_cli("run", "zero-input", "--duration", "0.2", "--out", str(out_dir), "--json")
+    assert status == 0, err
+    assert json.loads((out_dir / "summary.json").read_text())["steps"] == 8
+
+
+def test_out_into_an_existing_empty_directory(tmp_path):
+    status, _, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(tmp_path), "--json")
+    assert status == 0, err
+    assert {".continuum-sim", "summary.json", "scenario.toml", "timeseries.csv"} <= {p.name for p in tmp_path.iterdir()}
+
+
+def test_overwrite_without_out_is_refused():
+    status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--overwrite")
+    assert status == 2 and out == ""
+    assert err.splitlines() == ["continuum-sim: error: --overwrite: only together with --out DIR"]
+
+
+def test_help_documents_the_marker_file(capsys):
+    status, _, _ = run_cli("run", "--help")  # argparse prints the help on sys.stdout
+    assert status == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--overwrite" in text and "a non-empty directory without .continuum-sim is refused unless --overwrite" in text
