@@ -90,6 +90,13 @@ MAX_FILE_BYTES = 1 << 20
 #: inside [[obstacles]] need 4).
 MAX_NESTING = 32
 
+#: Longest key a scenario file may have, characters (the longest real one has 13).
+MAX_KEY_CHARS = 64
+
+#: Parts of a dotted key a reader's message names (``obstacles[0].waypoints[1][3]``
+#: has 5); a deeper key is named by its first parts.
+NAMED_PARTS = 6
+
 #: TOML's integer range (64-bit signed).
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
 
@@ -569,18 +576,27 @@ def _dotted(parent: str, name) -> str:
 
 def _check_document(src: str, document: Mapping[str, Any]) -> None:
     """Every integer within TOML's 64 bits, no value nested deeper than
-    MAX_NESTING (iteratively: a deep document must not exhaust the stack)."""
-    stack = [("", document, 0)]
+    MAX_NESTING, no key longer than MAX_KEY_CHARS (so that messages stay
+    short). Iterative: a deep document must not exhaust the stack. A message
+    names at most the first NAMED_PARTS parts of a key."""
+    stack = [("", 0, document, 0)]  # (key as named, its parts, value, depth)
     while stack:
-        key, value, depth = stack.pop()
+        key, parts, value, depth = stack.pop()
         if isinstance(value, int) and not isinstance(value, bool):
             if not INT64_MIN <= value <= INT64_MAX:
                 raise ScenarioError(src, key or None, f"integer out of range; {_INT64_RANGE}")
         elif isinstance(value, (dict, list)):
             if depth > MAX_NESTING:
                 raise ScenarioError(src, key or None, _TOO_DEEP)
+            if isinstance(value, dict):
+                for name in value:
+                    if len(name) > MAX_KEY_CHARS:
+                        raise ScenarioError(src, key or None, f"a key of {len(name)} characters; "
+                                                              f"keys have at most {MAX_KEY_CHARS}")
             items = value.items() if isinstance(value, dict) else enumerate(value)
-            stack.extend((_dotted(key, name), child, depth + 1) for name, child in reversed(list(items)))
+            for name, child in reversed(list(items)):
+                named = (_dotted(key, name), parts + 1) if parts < NAMED_PARTS else (key, parts)
+                stack.append((*named, child, depth + 1))
 
 
 def _read_regular_file(src: str, path: Path) -> bytes:
