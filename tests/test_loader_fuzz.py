@@ -31,10 +31,8 @@ import os
 import random
 import re
 import signal
-import stat
 import subprocess
 import sys
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Tuple
@@ -119,11 +117,14 @@ def test_a_symlink_to_a_regular_file_is_read(tmp_path):
     assert load_scenario(link).name == "linked"
 
 
-def test_an_unreadable_file_says_so_and_no_more(tmp_path):
-    if os.geteuid() == 0:
-        pytest.skip("root reads every file")
+def test_an_unreadable_file_says_so_and_no_more(tmp_path, monkeypatch):
+    """(os.open is made to refuse: the tests may run as root, who reads every file.)"""
     path = _write(tmp_path, "duration = 1\n")
-    path.chmod(0)
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(scenarios.os, "open", refuse)
     with pytest.raises(ScenarioError, match=rf"^{re.escape(str(path))}: cannot read: permission denied$"):
         load_scenario(path)
 
@@ -362,7 +363,7 @@ WRONG_TYPES = ("0.1", "", True, False, [], [1, 2], [[0.1]], {}, {"x": 1}, Raw("1
 
 def _builtin_documents():
     """Every built-in scenario as a complete parsed document (every key set)."""
-    return {name: tomllib.loads(scenarios.dump_scenario(load_scenario(name))) for name in scenarios.builtin_names()}
+    return {name: scenarios.tomllib.loads(scenarios.dump_scenario(load_scenario(name))) for name in scenarios.builtin_names()}
 
 
 def generate_cases(seed: int = SEED):
@@ -444,6 +445,18 @@ def generate_cases(seed: int = SEED):
             for _ in range(3):
                 data[rng.randrange(len(data))] = rng.randrange(256)
             add(f"{name}:flipped-{i}", bytes(data))
+
+    tip = docs["obstacle-tip"]
+    bent = _replaced(docs["zero-input"], ("robot", "q0"), [0.09, 0.1, 0.11])
+    for id_, doc, key in (  # the values issue 6 reports, where the generator above does not make them
+            ("robot.d=1e-300,bent-q0", _replaced(bent, ("robot", "d"), 1e-300), "robot.d"),
+            ("robot.d=5e-324,bent-q0", _replaced(bent, ("robot", "d"), 5e-324), "robot.d"),
+            ("sensor.sigma=max-float", _replaced(tip, ("sensor", "sigma"), 1.7976931348623157e308), "sensor.sigma"),
+            ("estimator.x0=1e300", _replaced(tip, ("estimator", "x0"), [1e300, 1e300, 1e300]), "estimator.x0"),
+            ("estimator.x0=5e-324", _replaced(tip, ("estimator", "x0"), [5e-324, 0.1, 0.1]), "estimator.x0"),
+            ("waypoints=1e300", _replaced(tip, ("obstacles", 0), {"radius": 0.005, "waypoints": [
+                [0.0, 0.08, 0.01, 0.097], [1e300, 1e300, 0.01, 0.097]]}), "obstacles[0].waypoints")):
+        add(f"issue:{id_}", _document(doc), key)
 
     add("empty", b"")
     add("whitespace", b" \n\t\n")
