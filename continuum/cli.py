@@ -207,7 +207,7 @@ def _prepare_out(out_dir: Optional[str], overwrite: bool) -> Optional[Path]:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except (OSError, ValueError) as exc:
-        raise UsageError(f"--out: cannot create directory {out_dir!r}: {exc.strerror or exc}") from None
+        raise UsageError(f"--out: cannot create directory {out_dir!r}: {getattr(exc, 'strerror', None) or exc}") from None
     return path
 
 

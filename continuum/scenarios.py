@@ -66,6 +66,7 @@ __all__ = [
     "MAX_STEPS",
     "MAX_FILE_BYTES",
     "MAX_NESTING",
+    "MAX_KEY_CHARS",
     "COVARIANCE_RANGE",
     "builtin_names",
     "builtin_path",
@@ -542,7 +543,8 @@ def _unknown_name_message(name: str) -> str:
 def _read_toml(src: str, data: bytes) -> Mapping[str, Any]:
     """The TOML document in ``data`` (UTF-8, an optional byte-order mark),
     checked as a TOML reader must: integers within 64 bits, arrays and
-    tables nested at most :data:`MAX_NESTING` deep. Raises ScenarioError."""
+    tables nested at most :data:`MAX_NESTING` deep, keys of at most
+    :data:`MAX_KEY_CHARS` characters. Raises ScenarioError."""
     if data.startswith(codecs.BOM_UTF8):
         data = data[len(codecs.BOM_UTF8):]
     try:
