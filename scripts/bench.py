@@ -1,4 +1,4 @@
-"""Tick-cost benchmark (not a test: these machines are shared and noisy).
+"""Tick-cost benchmark (not a test: timings depend on the machine and its load).
 
     .venv/bin/python scripts/bench.py
 

@@ -3,7 +3,7 @@
     .venv/bin/python scripts/readme_screenshot.py [--seconds 5] [--out assets/app-screenshot.png]
 
 Starts `continuum-app --paused` on its default scenario, opens it in Debian's
-headless chromium (through playwright; GUIDE.md section 5's flags), un-pauses
+headless chromium (through playwright, with SwiftShader's WebGL flags), un-pauses
 it with the Pause checkbox for --seconds of (real = simulated) time, pauses it,
 clicks "Screenshot" and copies the PNG the app wrote into --output-dir to --out.
 """

@@ -2,7 +2,7 @@
 # Run the whole test suite (set-up included): bash scripts/test.sh [pytest args]
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 # The browser tests drive Debian's chromium through the playwright package
-# (a browser download does not work on these machines).
+# (never playwright's own browser download).
 if ! command -v chromium >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "continuum: installing Debian's chromium for the browser tests" >&2

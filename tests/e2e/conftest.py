@@ -1,9 +1,9 @@
 """Real-browser fixtures: Debian's chromium driven by the playwright package.
 
-Never ``playwright install`` (it downloads a browser and fails on these
-machines): the tests launch /usr/bin/chromium with the flags that give WebGL 2
-through SwiftShader (GUIDE.md section 5), and are skipped, saying why, only
-when that browser is absent.
+Never ``playwright install`` (it downloads a browser of its own): the tests
+launch /usr/bin/chromium with the flags that give WebGL 2 through SwiftShader
+(software rendering, no GPU needed), and are skipped, saying why, only when
+that browser is absent.
 """
 
 from __future__ import annotations
