@@ -18,7 +18,8 @@ WANT="$(cat "$ROOT/pyproject.toml" | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   echo "continuum: installing the project and its dependencies into $VENV" >&2
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e "$ROOT[test]" 2>&1 | grep -v "WARNING: Location" >&2 || true
-  "$VENV/bin/python" -c "import continuum, app, viser, filterpy, quadprog" \
+  # the installed app is the package continuum_app (app/ is its folder in the repository)
+  (cd "$VENV" && "$VENV/bin/python" -c "import continuum, continuum_app, viser, filterpy, quadprog") \
     || { echo "continuum: installation failed (see pip's messages above)" >&2; exit 1; }
   echo "$WANT" > "$STAMP"
 fi

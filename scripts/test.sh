@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Run the whole test suite (set-up included): bash scripts/test.sh [pytest args]
+# Run the whole test suite, slow and e2e tests included (set-up included): bash scripts/test.sh [pytest args]
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 # The browser tests drive Debian's chromium through the playwright package
 # (never playwright's own browser download).
@@ -13,4 +13,6 @@ if ! command -v chromium >/dev/null 2>&1; then
   fi
 fi
 cd "$ROOT"
-exec "$VENV/bin/python" -m pytest "$@"
+# pyproject's addopts leave out the slow and e2e tests (a plain `pytest` is the quick run); this
+# command selects every test instead. A -m given on our command line comes later and wins.
+exec "$VENV/bin/python" -m pytest -m "slow or not slow" "$@"
