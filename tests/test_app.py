@@ -325,6 +325,7 @@ def test_cli_bad_scenario_is_one_line_and_exit_2(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("continuum-app: ") and "no-such-scenario" in lines[0]
 
 
+@pytest.mark.slow
 def test_cli_prints_the_url_and_ctrl_c_ends_cleanly(tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")

@@ -94,6 +94,7 @@ def _png_size(path):
     return width, height
 
 
+@pytest.mark.slow
 def test_out_writes_timeseries_figures_and_summary(tmp_path):
     from continuum import figures
 
@@ -123,6 +124,7 @@ def test_out_that_cannot_be_created(tmp_path):
     assert len(err.splitlines()) == 1 and err.startswith("continuum-sim: error: --out: cannot create directory")
 
 
+@pytest.mark.slow
 def test_console_script_and_module_agree(tmp_path):
     """The real entry point, as a user runs it (stdout one JSON line, stderr quiet)."""
     proc = subprocess.run([sys.executable, "-m", "continuum", "run", "zero-input", "--duration", "0.5", "--json"],
