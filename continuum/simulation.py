@@ -24,9 +24,10 @@ from typing import List, Optional
 
 import numpy as np
 
-from . import geometry, kinematics
+from . import geometry, kinematics, validation
 from .estimation import TendonEKF, as_covariance
 from .params import ObstacleSpec, Scenario, TargetSpec
+from .validation import MAX_OBSTACLES, MAX_STEPS, ParameterError
 from .planning import ObstacleState, Planner, PlanResult
 
 __all__ = ["Simulation", "Tick", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
@@ -153,23 +154,18 @@ class _ObstacleTrack:
         return ObstacleState(position=self.position.copy(), velocity=self.velocity_est.copy(), radius=float(self.spec.radius))
 
 
-def _require_vec3(value, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be 3 finite numbers (m); got {value!r}")
-    return arr
-
-
 class Simulation:
-    """The closed loop. Construct from a validated :class:`Scenario`.
+    """The closed loop. Construct from a :class:`Scenario`.
 
-    Live changes (the app's sliders and drags) go through the ``set_*``
-    methods between ticks; each validates its input and raises ValueError
-    naming what is wrong, leaving the simulation unchanged.
+    The scenario and every live change (the app's sliders and drags, through
+    the ``set_*`` methods, ``add_obstacle`` and ``reset`` between ticks) are
+    checked by the rules of :mod:`continuum.validation`: a refused value
+    raises ValueError (:class:`~continuum.validation.ParameterError`) naming
+    the key and the problem, and leaves the simulation unchanged.
     """
 
     def __init__(self, scenario: Scenario, seed: Optional[int] = None):
-        self._scenario = scenario
+        self._scenario = validation.check_scenario(scenario)
         self.reset(seed)
 
     # ---- set-up --------------------------------------------------------------
@@ -190,12 +186,12 @@ class Simulation:
         """Restart at t = 0 (with a new initial estimate if x0 is random).
 
         ``seed`` None keeps the scenario's seed; a new ``scenario`` replaces
-        the current one.
+        the current one. Both are checked first: a refused one changes nothing.
         """
-        if scenario is not None:
-            self._scenario = scenario
-        sc = self._scenario
-        self.seed = sc.seed if seed is None else int(seed)
+        sc = self._scenario if scenario is None else validation.check_scenario(scenario)
+        seed = sc.seed if seed is None else validation.check_seed(seed)
+        self._scenario = sc
+        self.seed = seed
         ss = np.random.SeedSequence(self.seed)
         init_ss, sensor_ss, dropout_ss, process_ss = ss.spawn(4)
         self._rng_sensor = np.random.default_rng(sensor_ss)
@@ -220,113 +216,82 @@ class Simulation:
     def _replace(self, **changes) -> None:
         self._scenario = dataclasses.replace(self._scenario, **changes)
 
+    def _changed(self, table: str, changes) -> object:
+        """The scenario's record ``table`` with ``changes``, checked (nothing is applied)."""
+        return validation.check_changes(table, getattr(self._scenario, table), changes)
+
     def set_planner(self, mode: str) -> None:
-        if mode not in ("safe", "paper", "none"):
-            raise ValueError(f"planner must be one of 'safe', 'paper', 'none'; got {mode!r}")
-        self._replace(planner=mode)
+        """Switch the planner (one of continuum.params.PLANNERS)."""
+        self._replace(planner=validation.check_value("planner", mode))
 
     def set_field(self, **changes) -> None:
         """Change c, eta, rho0 or psp (e.g. ``set_field(eta=1e-8)``)."""
-        for key, value in changes.items():
-            if key == "psp":
-                arr = np.asarray(value, dtype=float)
-                if arr.ndim != 1 or arr.size == 0 or not np.all((arr > 0) & (arr <= 1)):
-                    raise ValueError(f"psp must be a non-empty list of xi in (0, 1]; got {value!r}")
-                changes[key] = tuple(float(x) for x in arr)
-            elif key in ("c", "eta", "rho0"):
-                v = float(value)
-                if not (math.isfinite(v) and v > 0):
-                    raise ValueError(f"{key} must be a finite positive number; got {value!r}")
-                changes[key] = v
-            else:
-                raise ValueError(f"unknown field parameter {key!r} (c, eta, rho0, psp)")
-        self._replace(field=dataclasses.replace(self._scenario.field, **changes))
-        self.planner.field = self._scenario.field
+        field = self._changed("field", changes)
+        self._replace(field=field)
+        self.planner.field = field
 
     def set_safety(self, **changes) -> None:
         """Change the safe planner's settings (see :class:`SafetyParams`)."""
-        names = {f.name for f in dataclasses.fields(self._scenario.safety)}
-        for key, value in changes.items():
-            if key not in names:
-                raise ValueError(f"unknown safety parameter {key!r} ({', '.join(sorted(names))})")
-            v = float(value)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{key} must be a finite non-negative number; got {value!r}")
-            changes[key] = v
-        self._replace(safety=dataclasses.replace(self._scenario.safety, **changes))
-        self.planner.safety = self._scenario.safety
+        safety = self._changed("safety", changes)
+        self._replace(safety=safety)
+        self.planner.safety = safety
 
     def set_estimator(self, Q=None, R=None) -> None:
         """Change the filter's Q and/or R (scalar times I, or 3x3), live."""
-        changes = {}
-        if Q is not None:
-            as_covariance(Q, "Q")
-            changes["Q"] = Q
-        if R is not None:
-            as_covariance(R, "R")
-            changes["R"] = R
-        if "Q" in changes:
-            self.ekf.Q = changes["Q"]
-        if "R" in changes:
-            self.ekf.R = changes["R"]
-        self._replace(estimator=dataclasses.replace(self._scenario.estimator, **changes))
+        changes = {name: value for name, value in (("Q", Q), ("R", R)) if value is not None}
+        estimator = self._changed("estimator", changes)
+        Q_new, R_new = as_covariance(estimator.Q, "Q"), as_covariance(estimator.R, "R")
+        self.ekf.Q, self.ekf.R = Q_new, R_new
+        self._replace(estimator=estimator)
 
     def set_sensor(self, sigma=None, dropout=None) -> None:
         """Change the simulated tracker's noise std and dropout probability."""
-        changes = {}
-        if sigma is not None:
-            s = float(sigma)
-            if not (math.isfinite(s) and s >= 0):
-                raise ValueError(f"sigma must be a finite non-negative number of metres; got {sigma!r}")
-            changes["sigma"] = s
-        if dropout is not None:
-            p = float(dropout)
-            if not (0.0 <= p <= 1.0):
-                raise ValueError(f"dropout must be a probability in [0, 1]; got {dropout!r}")
-            changes["dropout"] = p
-        self._replace(sensor=dataclasses.replace(self._scenario.sensor, **changes))
+        changes = {name: value for name, value in (("sigma", sigma), ("dropout", dropout)) if value is not None}
+        self._replace(sensor=self._changed("sensor", changes))
 
     def set_target(self, position) -> None:
         """Send the tip to a fixed point (a dragged target); replaces a circle."""
-        self._target_override = _require_vec3(position, "target position")
+        self._target_override = np.array(validation.check_value("target.position", position))
 
     def _track(self, index: int) -> _ObstacleTrack:
-        if not (0 <= index < len(self.obstacles)):
-            raise ValueError(f"no obstacle {index}: there are {len(self.obstacles)}")
-        return self.obstacles[index]
+        return self.obstacles[validation.check_index(index, len(self.obstacles))]
 
     def set_obstacle_position(self, index: int, position) -> None:
         """Hold obstacle ``index`` at ``position`` (it becomes 'dragged')."""
         track = self._track(index)
-        track.held = _require_vec3(position, "obstacle position")
+        track.held = np.array(validation.check_value(f"obstacles[{index}].position", position))
         track.motion = "dragged"
 
     def set_obstacle_motion(self, index: int, motion: str, velocity=None) -> None:
         """'scripted' (as in the scenario), 'velocity' (constant ``velocity``
         from where it is now) or 'dragged' (held where it is now)."""
         track = self._track(index)
-        if motion not in OBSTACLE_MOTIONS:
-            raise ValueError(f"motion must be one of {', '.join(OBSTACLE_MOTIONS)}; got {motion!r}")
+        if not isinstance(motion, str) or motion not in OBSTACLE_MOTIONS:
+            raise ParameterError("obstacle motion", f"must be one of {', '.join(OBSTACLE_MOTIONS)}; got {validation.show(motion)}")
         if motion == "velocity":
-            track.velocity = _require_vec3(track.spec.velocity if velocity is None else velocity, "obstacle velocity")
+            v = track.spec.velocity if velocity is None else velocity
+            track.velocity = np.array(validation.check_value(f"obstacles[{index}].velocity", v))
         track.held = track.position.copy()
         track.anchor_t = self.t
         track.motion = motion
 
     def add_obstacle(self, spec: ObstacleSpec) -> int:
-        """Add an obstacle (moving as its spec says); returns its index."""
-        if not (math.isfinite(spec.radius) and spec.radius >= 0):
-            raise ValueError(f"obstacle radius must be a finite non-negative number; got {spec.radius!r}")
-        _require_vec3(spec.position, "obstacle position")
-        _require_vec3(spec.velocity, "obstacle velocity")
-        self._replace(obstacles=self._scenario.obstacles + (spec,))
-        self.obstacles.append(_ObstacleTrack(spec, self.t))
+        """Add an obstacle (moving as its spec says); returns its index.
+
+        At most MAX_OBSTACLES; the spec is checked like a file's obstacle."""
+        n = len(self.obstacles)
+        if n >= MAX_OBSTACLES:
+            raise ParameterError("obstacles", f"at most {MAX_OBSTACLES} obstacles are allowed; there are {n}")
+        spec = validation.check_record(f"obstacles[{n}]", spec)
+        track = _ObstacleTrack(spec, self.t)
         # a spec's scripted motion is defined from t = 0; start it where it is now
-        self.obstacles[-1].motion = "velocity" if any(spec.velocity) else "dragged"
-        self.obstacles[-1].held = np.asarray(spec.position, dtype=float).copy()
-        self.obstacles[-1].anchor_t = self.t
-        self.obstacles[-1].position = self.obstacles[-1].held.copy()
-        return len(self.obstacles) - 1
+        track.motion = "velocity" if any(spec.velocity) else "dragged"
+        track.held = np.asarray(spec.position, dtype=float).copy()
+        track.anchor_t = self.t
+        track.position = track.held.copy()
+        self._replace(obstacles=self._scenario.obstacles + (spec,))
+        self.obstacles.append(track)
+        return n
 
     def obstacle_info(self):
         """Each running obstacle as (position (3,), radius, motion), motion one
@@ -443,7 +408,10 @@ class Simulation:
 
     def run(self, steps: Optional[int] = None, callback=None) -> List[Tick]:
         """Step ``steps`` times (default: the scenario's duration / dt)."""
-        n = int(round(self._scenario.duration / self._scenario.dt)) if steps is None else int(steps)
+        if steps is None:
+            n = int(round(self._scenario.duration / self._scenario.dt))
+        else:
+            n = validation.check_count("steps", steps, MAX_STEPS)
         ticks = []
         for _ in range(n):
             tick = self.step()
