@@ -520,7 +520,8 @@ def check_record(prefix: str, record):
     expected = _RECORDS.get(_table_of(prefix))
     if expected is None or not isinstance(record, expected):
         name = expected.__name__ if expected else "record"
-        raise ParameterError(prefix, f"must be a {name}; got {show(record)} ({kind_of(record)})")
+        article = "an" if name[0] in "AEIOU" else "a"
+        raise ParameterError(prefix, f"must be {article} {name}; got {show(record)} ({kind_of(record)})")
     return check_changes(prefix, record, {f.name: getattr(record, f.name) for f in dataclasses.fields(record)})
 
 
