@@ -154,7 +154,7 @@ RULES: Mapping[str, Rule] = {
     "sensor.sigma": Rule("real", 0.0, 0.1, unit="m"),
     "sensor.dropout": Rule("real", 0.0, 1.0),
     "field.c": Rule("real", 0.0, 100.0, lo_open=True, unit="1/s"),
-    "field.eta": Rule("real", 0.0, 1e-3, unit="m^3/s"),
+    "field.eta": Rule("real", 0.0, 1e-3, unit="m^4/s"),
     "field.rho0": Rule("real", 0.0, 1.0, lo_open=True, unit="m"),
     "field.psp": Rule("psp", 0.0, 1.0, lo_open=True, size=32),
     "safety.alpha": Rule("real", 0.0, 1000.0, unit="1/s"),
