@@ -36,7 +36,6 @@ from typing import Any, Mapping, Optional, Tuple, Union
 
 from . import validation
 from .params import (
-    PLANNERS,
     CircleTarget,
     EstimatorParams,
     FieldParams,

@@ -31,8 +31,8 @@ from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
 
+from . import params
 from .params import (
-    PLANNERS,
     CircleTarget,
     EstimatorParams,
     FieldParams,
@@ -103,7 +103,8 @@ class Rule:
 
     ``kind``: ``real`` (a finite number in the interval), ``integer``,
     ``bool``, ``string`` (at most ``hi`` characters), ``choice`` (one of
-    ``choices``), ``vector`` (``size`` reals, each in the interval),
+    ``choices``), ``planner`` (one of continuum.params.PLANNERS, read when
+    checked), ``vector`` (``size`` reals, each in the interval),
     ``covariance`` (a number times I or a 3x3 symmetric positive definite
     array, eigenvalues in the interval), ``psp`` (1 to ``size`` reals in the
     interval), ``waypoints`` (1 to ``size`` rows [t, x, y, z], t in the
@@ -138,7 +139,7 @@ RULES: Mapping[str, Rule] = {
     "duration": Rule("real", 0.0, 1e6, lo_open=True, unit="s"),
     "dt": Rule("real", 1e-5, 1.0, unit="s"),
     "seed": Rule("integer", 0, MAX_SEED - 1),
-    "planner": Rule("choice", choices=PLANNERS),
+    "planner": Rule("planner"),
     "robot.d": Rule("real", 1e-4, 0.5, unit="m"),
     "robot.radius": Rule("real", 0.0, 0.5, unit="m"),
     "robot.q0": _TENDONS,
@@ -239,8 +240,8 @@ def rule_text(key: str) -> str:
         return "true or false"
     if rule.kind == "string":
         return f"a string of at most {rule.hi} characters"
-    if rule.kind == "choice":
-        return "one of " + ", ".join(rule.choices)
+    if rule.kind in ("choice", "planner"):
+        return "one of " + ", ".join(_choices(rule))
     if rule.kind == "vector":
         return f"{rule.size} numbers {rule.what}, each in {_interval(rule)}{unit}"
     if rule.kind == "covariance":
@@ -413,10 +414,11 @@ def check_value(key: str, value) -> Any:
         if len(value) > rule.hi:
             raise ParameterError(key, f"must have at most {rule.hi} characters; got {len(value)}")
         return value
-    if kind == "choice":
-        if not isinstance(value, str) or value not in rule.choices:
-            close = _closest(value, rule.choices) if isinstance(value, str) else ""
-            raise ParameterError(key, f"must be one of {', '.join(rule.choices)}; got {show(value)}{close}")
+    if kind in ("choice", "planner"):
+        choices = _choices(rule)
+        if not isinstance(value, str) or value not in choices:
+            close = _closest(value, choices) if isinstance(value, str) else ""
+            raise ParameterError(key, f"must be one of {', '.join(choices)}; got {show(value)}{close}")
         return value
     if kind == "vector":
         return _vector(key, value, rule)
@@ -440,6 +442,10 @@ def check_value(key: str, value) -> Any:
             raise ParameterError(key, "must not be 0 (s per revolution; negative turns clockwise)")
         return period
     raise AssertionError(kind)
+
+
+def _choices(rule: Rule) -> Tuple[str, ...]:
+    return tuple(params.PLANNERS) if rule.kind == "planner" else rule.choices
 
 
 def _closest(value: str, options) -> str:
@@ -572,8 +578,8 @@ def check_scenario(scenario: Scenario) -> Scenario:
 
 
 def check_seed(seed, key: str = "seed") -> int:
-    """A seed: an integer with 0 <= seed < MAX_SEED."""
-    return check_value("seed", seed) if key == "seed" else _integer(key, seed, RULES["seed"])
+    """A seed: an integer with 0 <= seed < MAX_SEED (``key`` names it in messages)."""
+    return _integer(key, seed, RULES["seed"])
 
 
 def check_count(key: str, value, most: int) -> int:

@@ -13,11 +13,19 @@ import tomllib
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from continuum import kinematics, scenarios, validation
-from continuum.params import ObstacleSpec, SafetyParams, Scenario
+from continuum.params import (
+    PLANNERS,
+    EstimatorParams,
+    FieldParams,
+    ObstacleSpec,
+    RobotParams,
+    SafetyParams,
+    SensorParams,
+)
 from continuum.scenarios import ScenarioError, dump_scenario, load_scenario, parse_scenario
 from continuum.simulation import Simulation
 from continuum.validation import MAX_OBSTACLES, ParameterError
@@ -387,3 +395,87 @@ def test_every_call_of_the_property_is_reached(running):
         sim = copy.deepcopy(running)
         with pytest.raises(ValueError):
             apply(sim, math.nan if label != "set_field unknown" else 0.5)
+
+
+# ---------------------------------------------------------------------------
+# fuzz: a mapping with random values for real keys loads into a runnable
+# scenario or is refused with one line
+
+
+_ANY = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-(10 ** 30), max_value=10 ** 30),
+    st.sampled_from([0, 1, -1, 0.0, 1e-300, 5e-324, 1e300, 1.7e308, 0.1, 0.05, 0.012, True, "random", "safe", "x", None]),
+    st.lists(st.floats(min_value=-0.2, max_value=0.2), min_size=0, max_size=5),
+    st.lists(st.lists(st.floats(min_value=-0.2, max_value=1.0), min_size=3, max_size=4), min_size=1, max_size=4),
+    st.dictionaries(st.sampled_from(["radius", "center", "period", "x"]), st.floats(min_value=-1, max_value=1), max_size=2),
+)
+_RECORD_OF = {"robot": RobotParams(), "estimator": EstimatorParams(), "sensor": SensorParams(),
+              "field": FieldParams(), "safety": SafetyParams(), "obstacles": ObstacleSpec()}
+_FIELDS = {table: [f.name for f in dataclasses.fields(record)] for table, record in _RECORD_OF.items()}
+_FIELDS["target"] = ["position", "circle"]
+
+
+def _scaled(value):
+    """Values near a valid one: the value, or floats scaled by 0.5 .. 2."""
+    if isinstance(value, bool) or isinstance(value, str):
+        return st.just(value)
+    if isinstance(value, float):
+        return st.one_of(st.just(value), st.floats(0.5, 2.0).map(lambda f: value * f))
+    if isinstance(value, int):
+        return st.integers(max(0, value - 2), value + 2)
+    if isinstance(value, tuple):
+        return st.tuples(*[_scaled(v) for v in value]).map(list)
+    raise AssertionError(value)
+
+
+_NEAR = {
+    ("target", "position"): _scaled((0.01, 0.01, 0.097)),
+    ("target", "circle"): st.fixed_dictionaries({}, optional={"center": _scaled((0.0, 0.01, 0.09)),
+                                                               "radius": _scaled(0.015), "period": _scaled(-5.0)}),
+    ("obstacles", "waypoints"): st.just([[0.0, 0.05, 0.0, 0.09], [2.0, -0.05, 0.0, 0.09]]),
+    ("obstacles", "velocity"): _scaled((-0.01, 0.002, 0.0)),
+}
+
+
+def _value(table, name):
+    """Mostly a plausible value of the field, sometimes anything."""
+    near = _NEAR.get((table, name))
+    if near is None:
+        near = _scaled(getattr(_RECORD_OF[table], name))
+    return st.one_of(near, near, near, _ANY)
+
+
+@st.composite
+def _mappings(draw):
+    mapping = {}
+    top = {"duration": _scaled(2.0), "dt": _scaled(0.025), "seed": st.integers(0, 10), "planner": st.sampled_from(PLANNERS)}
+    for key in draw(st.lists(st.sampled_from(sorted(top)), unique=True, max_size=3)):
+        mapping[key] = draw(st.one_of(top[key], top[key], _ANY))
+    for table in draw(st.lists(st.sampled_from(sorted(_FIELDS)), unique=True, max_size=3)):
+        if table == "obstacles":
+            continue
+        names = draw(st.lists(st.sampled_from(_FIELDS[table]), unique=True, min_size=1, max_size=3))
+        mapping[table] = {name: draw(_value(table, name)) for name in names}
+    if draw(st.booleans()):
+        mapping["obstacles"] = [{name: draw(_value("obstacles", name)) for name in draw(st.lists(
+            st.sampled_from(["radius", "position", "velocity", "waypoints"]), unique=True, max_size=2))}
+            for _ in range(draw(st.integers(0, 2)))]
+    return mapping
+
+
+@settings(max_examples=120, deadline=None)
+@given(mapping=_mappings())
+def test_fuzzed_values_load_into_a_runnable_scenario_or_one_line(mapping):
+    try:
+        sc = parse_scenario(mapping, "fuzz.toml")
+    except ScenarioError as exc:
+        text = str(exc)
+        assert text.startswith("fuzz.toml: ") and "\n" not in text and exc.key
+        event("refused")
+        return
+    event("loaded")
+    assert validation.check_scenario(sc) == sc
+    sim = Simulation(sc)
+    for tick in sim.run(steps=3):
+        assert np.all(np.isfinite(tick.q_true)) and np.all(np.isfinite(tick.q_est)) and np.all(np.isfinite(tick.P))
+        assert tick.clearance_true is None or math.isfinite(tick.clearance_true)
