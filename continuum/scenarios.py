@@ -6,7 +6,10 @@ scenarios (``zero-input``, ``circle``, ``obstacle-tip``, ``obstacle-mid-x``,
 ``obstacle-mid-y``) are TOML files under ``continuum/builtin_scenarios/`` and
 go through the same parser as user files.
 
-Every problem is reported as a :class:`ScenarioError` whose text is one line
+This module checks a file's structure (tables, known keys); every value is
+checked by its rule in :mod:`continuum.validation`, the rules the live
+changes of a Simulation use too. Every problem is reported as a
+:class:`ScenarioError` (a ValueError) whose text is one line
 ``<file>: <key>: <problem>``, the key dotted as in the file
 (``estimator.R``, ``obstacles[1].velocity``; obstacles count from 0).
 
