@@ -327,7 +327,9 @@ def _vector(key: str, value, rule: Rule) -> Tuple[float, ...]:
 def _covariance(key: str, value, rule: Rule):
     """A float (times I) or a tuple of 3 tuples, symmetric positive definite,
     eigenvalues in the rule's interval."""
-    shape_text = "must be a number (times I) or a 3x3 array of numbers"
+    what = "a number (times I) or a 3x3 array of numbers"
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
     if _is_number(value):
         x = _real(key, value, Rule("real", -math.inf, math.inf))
         if not x > 0.0:
@@ -335,12 +337,12 @@ def _covariance(key: str, value, rule: Rule):
         stored, matrix = x, x * np.eye(3)
     else:
         if isinstance(value, np.ndarray) and value.shape != (3, 3):
-            raise ParameterError(key, f"{shape_text}; got an array of shape {value.shape}")
-        rows = _sequence(key, list(value) if isinstance(value, np.ndarray) else value, shape_text)
+            raise ParameterError(key, f"must be {what}; got an array of shape {value.shape}")
+        rows = _sequence(key, list(value) if isinstance(value, np.ndarray) else value, what)
         if len(rows) != 3 or not all(isinstance(r, (list, tuple, np.ndarray)) and len(r) == 3 for r in rows):
             lists = all(isinstance(r, (list, tuple, np.ndarray)) for r in rows)
             shape = "rows of lengths " + ", ".join(str(len(r)) for r in rows) if lists else f"{len(rows)} entries"
-            raise ParameterError(key, f"{shape_text}; got {shape}")
+            raise ParameterError(key, f"must be {what}; got {shape}")
         anything = Rule("real", -math.inf, math.inf)
         stored = tuple(tuple(_real(f"{key}[{i}][{j}]", v, anything) for j, v in enumerate(row))
                        for i, row in enumerate(rows))
