@@ -240,8 +240,9 @@ class Simulation:
         """Change the filter's Q and/or R (scalar times I, or 3x3), live."""
         changes = {name: value for name, value in (("Q", Q), ("R", R)) if value is not None}
         estimator = self._changed("estimator", changes)
-        Q_new, R_new = as_covariance(estimator.Q, "Q"), as_covariance(estimator.R, "R")
-        self.ekf.Q, self.ekf.R = Q_new, R_new
+        matrices = {name: as_covariance(getattr(estimator, name), name) for name in changes}
+        for name, matrix in matrices.items():
+            setattr(self.ekf, name, matrix)
         self._replace(estimator=estimator)
 
     def set_sensor(self, sigma=None, dropout=None) -> None:
