@@ -356,6 +356,14 @@ _NONE_IS_VALID = {"set_obstacle_motion velocity", "reset seed", "reset scenario"
 _CALLS = _calls()
 
 
+def _valid_there(label, value) -> bool:
+    """The few pool values that are valid for one call: None (leave unchanged),
+    an empty obstacle list, any string as a name."""
+    return ((value is None and label in _NONE_IS_VALID)
+            or (label == "reset obstacles" and isinstance(value, list) and value == [])
+            or (label == "reset name" and isinstance(value, str)))
+
+
 @pytest.fixture(scope="module")
 def running():
     """The safe planner past its convergence gate, with an obstacle near."""
@@ -379,7 +387,7 @@ def _assert_twins(a: Simulation, b: Simulation, steps: int = 5) -> None:
 @given(call=st.sampled_from(_CALLS), bad=_BAD)
 def test_a_bad_value_raises_value_error_and_changes_nothing(running, call, bad):
     label, apply = call
-    if bad is None and label in _NONE_IS_VALID:
+    if _valid_there(label, bad):
         return
     sim, twin = copy.deepcopy(running), copy.deepcopy(running)
     with pytest.raises(ValueError) as info:
