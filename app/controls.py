@@ -13,12 +13,12 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple
 
-from continuum.params import Scenario
+from continuum.params import PAPER_TABLE_I, Scenario
 
 __all__ = ["Settings", "Command", "Snapshot", "Controls", "PAPER_VALUES", "settings_from_scenario"]
 
 #: Table I of the paper: the "paper values" button restores these.
-PAPER_VALUES = {"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065}
+PAPER_VALUES = PAPER_TABLE_I
 
 
 def _scalar(cov) -> float:

@@ -11,14 +11,27 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from dataclasses import field as dc_field
-from typing import Optional, Tuple, Union
+from types import MappingProxyType
+from typing import Mapping, Optional, Tuple, Union
 
 Vec3 = Tuple[float, float, float]
 Mat3 = Tuple[Vec3, Vec3, Vec3]
 #: A covariance given as a scalar (times I) or as a 3x3 matrix.
 Cov = Union[float, Mat3]
 
-PLANNERS = ("safe", "paper", "none")
+#: Table I of the paper (the ``paper`` preset and the app's "paper values"):
+#: Q and R in m^2, c in 1/s, eta, rho0 in m.
+PAPER_TABLE_I: Mapping[str, float] = MappingProxyType({"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065})
+
+
+def __getattr__(name):
+    """``PLANNERS``: the registered planner names, continuum.planning.names()
+    (looked up when read, so a newly registered planner is listed)."""
+    if name == "PLANNERS":
+        from .planning import names
+
+        return names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -139,7 +152,7 @@ class Scenario:
 
 @dataclass(frozen=True)
 class SafetyParams:
-    """What the ``safe`` planner adds to the paper's field (see README).
+    """What the ``safe`` planner adds to the paper's field (docs/safe-planner.md).
 
     Owned by :mod:`continuum.planning`; ignored by ``paper`` and ``none``."""
 
@@ -161,19 +174,15 @@ class SafetyParams:
     """Look-ahead of the hull barrier in front of a moving obstacle, s: the
     hull's apex is |v| lookahead ahead of the inflated sphere (0 disables).
     Longer makes the arm step aside earlier and less along the obstacle's
-    path (measured on 40 random crossings with the round hull, before
-    hull_stretch and hull_lateral: 0 s -> 4 collide, 2 s -> 3, 4 s -> 1; with
-    them, 0 of 150 feasible crossings over seeds 0-3 collide at 4 s)."""
+    path (measurements: docs/safe-planner.md)."""
     hull_stretch: float = 1.0
     """Stretch of the look-ahead hull's cross-section across the obstacle's path
     (along v_hat x (v_hat x z), vertical for horizontal travel), in units of the
     inflated radius R: a body point within hull_stretch R of the path's height
     counts as level with it, and every body point is sent to one side of the
     path (the side of the level points' mean offset). 0: the round hull, each
-    point to its own side. See planning.barrier_rows. Measured with
-    hull_lateral, feasible random crossings seeds 1/2/0/3 (40/40/30/40):
-    colliding 1/0/0/1 -> 0/0/0/0, smallest clearance -0.71/0.59/1.58/-0.02 ->
-    1.52/1.28/2.86/1.61 mm."""
+    point to its own side. See continuum.planning.barriers.hull_side and
+    docs/safe-planner.md."""
     hull_lateral: bool = True
     """The hull's side rows credit only the body's motion across the obstacle's
     path, not along it (running ahead of the obstacle only delays it until the

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, Mapping, Optional, Tuple, Union
 
 from .params import (
+    PAPER_TABLE_I,
     PLANNERS,
     CircleTarget,
     EstimatorParams,
@@ -75,9 +76,6 @@ MAX_STEPS = 10_000_000
 #: Covariance eigenvalues a file may give, m^2: beyond these the filter's
 #: arithmetic overflows or underflows (P0 = 1e300 crashes the EKF's S inverse).
 COVARIANCE_RANGE = (1e-24, 1.0)
-
-#: Table I of the paper (the ``paper`` preset).
-PAPER_TABLE_I = {"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065}
 
 _TOP_KEYS = ("name", "description", "duration", "dt", "seed", "planner",
              "robot", "estimator", "sensor", "field", "safety", "target", "obstacles")

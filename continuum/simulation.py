@@ -27,7 +27,8 @@ import numpy as np
 from . import geometry, kinematics
 from .estimation import TendonEKF, as_covariance
 from .params import ObstacleSpec, Scenario, TargetSpec
-from .planning import ObstacleState, Planner, PlanResult
+from . import planning
+from .planning import ObstacleState, PlanInput, Planner, PlanResult
 
 __all__ = ["Simulation", "Tick", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
 
@@ -221,8 +222,7 @@ class Simulation:
         self._scenario = dataclasses.replace(self._scenario, **changes)
 
     def set_planner(self, mode: str) -> None:
-        if mode not in ("safe", "paper", "none"):
-            raise ValueError(f"planner must be one of 'safe', 'paper', 'none'; got {mode!r}")
+        planning.get(mode)  # ValueError naming the registered planners
         self._replace(planner=mode)
 
     def set_field(self, **changes) -> None:
@@ -385,7 +385,8 @@ class Simulation:
 
         # 3. the planner (estimate only)
         try:
-            plan = self.planner.plan(sc.planner, q_est, P, target, target_velocity, obstacles, dt, converged)
+            plan = self.planner.plan(sc.planner, PlanInput(q_hat=q_est, P=P, target=target, target_velocity=target_velocity,
+                                                           obstacles=obstacles, dt=dt, converged=converged))
             u_planned = np.asarray(plan.u, dtype=float)
             if not np.all(np.isfinite(u_planned)):
                 raise FloatingPointError("planner returned a non-finite command")

@@ -312,7 +312,7 @@ def test_a_failed_qp_falls_back_to_a_bounded_clearance_increasing_step(monkeypat
     def broken(*args, **kwargs):
         raise ValueError("constraints are inconsistent, no solution")
 
-    monkeypatch.setattr(planning, "solve_safety_qp", broken)
+    monkeypatch.setattr(planning.safe, "solve_safety_qp", broken)
     plan = planning.plan_safe(q, 1e-10 * np.eye(3), TARGET, None, obs, ROBOT, FIELD, SAFETY, DT, True)
     assert plan.status.startswith("fallback: QP failed")
     lo, hi = planning.speed_bounds(q, ROBOT, DT)

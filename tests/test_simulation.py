@@ -55,9 +55,9 @@ def test_planner_sees_the_estimate_not_the_truth():
     seen = []
     original = sim.planner.plan
 
-    def spy(mode, q_hat, P, *args, **kwargs):
-        seen.append(np.array(q_hat))
-        return original(mode, q_hat, P, *args, **kwargs)
+    def spy(mode, inp):
+        seen.append(np.array(inp.q_hat))
+        return original(mode, inp)
 
     sim.planner.plan = spy
     ticks = sim.run(steps=20)

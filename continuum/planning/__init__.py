@@ -1,0 +1,64 @@
+"""Planners: tendon speeds from the EKF estimate (eq. 23-29).
+
+Every planner sees only the estimate (eq. 28), never the truth. The modes
+are registered by name (:mod:`continuum.planning.registry`); :func:`names`
+lists them in this order:
+
+- ``safe`` (:mod:`~continuum.planning.safe`): the paper's field (surface
+  distances, continuous closest points, damped inverses, every obstacle) as
+  the nominal command, then a control-barrier QP safety filter with a
+  look-ahead for moving obstacles and the tendon speed/length bounds; u = 0
+  until the estimate has converged. Derivation: docs/safe-planner.md.
+- ``paper`` (:mod:`~continuum.planning.paper`): eq. (26), (27), (29) as
+  printed: rho from the obstacle's centre to the closest PSP, plain
+  inverses, the closest obstacle only.
+- ``none`` (:mod:`~continuum.planning.none`): u = 0 (estimation only, Fig. 5).
+
+Modules: ``records`` (ObstacleState, PlanInput, PlanResult), ``registry``,
+``field`` (eq. 26, 27), ``paper``, ``none``, ``nominal`` (the safe planner's
+nominal command), ``barriers`` (the barrier rows), ``qp`` (the filter, its
+bounds and fallback), ``safe``.
+"""
+
+from __future__ import annotations
+
+# registration order is the order of names(): safe, paper, none
+from . import safe, paper, none  # noqa: I001  (import order = registration order)
+from .barriers import N_BODY_POINTS, STATIC_SPEED, _BODY_XI, barrier_rows
+from .field import attractive_velocity, repulsive_velocity
+from .nominal import RHO_FLOOR, dls_lambda, dls_solve, nominal_command
+from .none import plan_none
+from .paper import plan_paper
+from .qp import QP_REGULARISER, QP_SLACK_WEIGHT, scale_into_box, solve_safety_qp, speed_bounds, speed_limited
+from .records import ObstacleState, PlanInput, PlanResult
+from .registry import Planner, PlannerMode, get, names, register
+from .safe import plan_safe
+
+__all__ = [
+    "ObstacleState",
+    "PlanInput",
+    "PlanResult",
+    "Planner",
+    "PlannerMode",
+    "register",
+    "names",
+    "get",
+    "attractive_velocity",
+    "repulsive_velocity",
+    "plan_paper",
+    "plan_none",
+    "plan_safe",
+    "nominal_command",
+    "barrier_rows",
+    "solve_safety_qp",
+    "dls_solve",
+    "dls_lambda",
+    "speed_limited",
+    "speed_bounds",
+    "scale_into_box",
+    "N_BODY_POINTS",
+    "RHO_FLOOR",
+    "QP_REGULARISER",
+    "QP_SLACK_WEIGHT",
+    "STATIC_SPEED",
+]

@@ -1,0 +1,114 @@
+"""The ``safe`` planner's safety filter: the quadratic program over the
+barrier rows, the per-tendon bounds it respects, and its fallback."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..params import RobotParams
+
+__all__ = ["QP_REGULARISER", "QP_SLACK_WEIGHT", "speed_limited", "speed_bounds", "in_box", "scale_into_box",
+           "solve_safety_qp", "fallback_command"]
+
+#: Tikhonov weight on ||u - u_nom||^2 in the filter's objective, relative to
+#: ||J_tip (u - u_nom)||^2 (J_tip's singular values are about 0.6 .. 3).
+QP_REGULARISER = 1e-3
+#: Weight of the slack's square in the filter's objective (the slack is in
+#: units of the speed limit, the tip term in (speed limit)^2): large enough that
+#: the slack is used only when the barrier constraints cannot all be met.
+QP_SLACK_WEIGHT = 1e5
+
+
+def speed_limited(u, speed_max):
+    """Scale the whole command so that no tendon exceeds ``speed_max``
+    (infinity norm), keeping its direction; returns (u, scale <= 1)."""
+    u = np.asarray(u, dtype=float)
+    peak = float(np.max(np.abs(u)))
+    if peak <= speed_max or peak == 0.0:
+        return u.copy(), 1.0
+    k = float(speed_max) / peak
+    return u * k, k
+
+
+def speed_bounds(q_hat, robot: RobotParams, dt):
+    """Per-tendon bounds (lo, hi) on u, m/s: the speed limit and the length
+    limits one tick ahead, (q_min - q_hat)/dt <= u <= (q_max - q_hat)/dt,
+    clipped to +-speed_max; lo is clamped so it never exceeds hi."""
+    q_hat = np.asarray(q_hat, dtype=float)
+    v = float(robot.speed_max)
+    lo = np.clip((robot.q_min - q_hat) / dt, -v, v)
+    hi = np.clip((robot.q_max - q_hat) / dt, -v, v)
+    return np.minimum(lo, hi), hi
+
+
+def in_box(u, lo, hi, tol=0.0):
+    """Whether lo - tol <= u <= hi + tol in every component."""
+    return bool(np.all(u >= lo - tol) and np.all(u <= hi + tol))
+
+
+def scale_into_box(u, lo, hi):
+    """The largest t u (t in [0, 1]) inside [lo, hi] when 0 is inside the box
+    (direction kept); otherwise u clipped into the box."""
+    u = np.asarray(u, dtype=float)
+    if not (np.all(lo <= 0.0) and np.all(hi >= 0.0)):
+        return np.clip(u, lo, hi)
+    t = 1.0
+    for ui, l, h in zip(u.tolist(), lo.tolist(), hi.tolist()):
+        if ui > h:
+            t = min(t, h / ui)
+        elif ui < l:
+            t = min(t, l / ui)
+    return u * max(t, 0.0)
+
+
+def solve_safety_qp(J_tip, u_nom, A, b, lo, hi, speed_max):
+    """The safety filter: min ||J_tip (u - u_nom)||^2 + eps ||u - u_nom||^2 + w s^2
+    subject to A u + s >= b, s >= 0, lo <= u <= hi (quadprog, Goldfarb-Idnani).
+
+    One slack s, shared by the barrier rows and heavily penalised (w =
+    QP_SLACK_WEIGHT), keeps the program feasible when the barriers cannot all
+    be met within the bounds (an obstacle low on the body, where the arm cannot
+    move sideways): it then returns the bounded command that violates them
+    least. The variables are scaled by the speed limit (u = speed_max x) so the
+    program is well conditioned. Returns (u (3,), slack in m/s).
+    Raises ValueError (from quadprog) if it fails. Pinned against SciPy's
+    trust-constr by tests/test_planning.py::test_qp_solution_satisfies_its_constraints_and_bounds.
+    """
+    import quadprog  # local import: only the filter needs it
+
+    vmax = float(speed_max)
+    H = J_tip.T @ J_tip
+    H = H + QP_REGULARISER * (np.trace(H) / 3.0) * np.eye(3)
+    G = np.zeros((4, 4))
+    G[:3, :3] = H
+    G[3, 3] = QP_SLACK_WEIGHT
+    a = np.zeros(4)
+    a[:3] = H @ (u_nom / vmax)
+    m = A.shape[0]
+    C = np.zeros((4, m + 7))
+    bb = np.zeros(m + 7)
+    C[:3, :m] = A.T
+    C[3, :m] = 1.0
+    bb[:m] = b / vmax
+    C[3, m] = 1.0  # s >= 0
+    C[:3, m + 1:m + 4] = np.eye(3)
+    bb[m + 1:m + 4] = lo / vmax
+    C[:3, m + 4:m + 7] = -np.eye(3)
+    bb[m + 4:m + 7] = -hi / vmax
+    x = quadprog.solve_qp(G, a, C, bb, 0)[0]
+    u = np.clip(x[:3] * vmax, lo, hi)  # remove round-off outside the box
+    return u, max(float(x[3]), 0.0) * vmax
+
+
+def fallback_command(A, b, lo, hi, u_nom):
+    """When the QP fails: move along the gradient of the most violated barrier
+    row (its a_i = J^T n increases that clearance fastest per unit u) as fast as
+    the bounds allow; with no rows, the nominal scaled into the box."""
+    if A.shape[0] == 0:
+        return scale_into_box(u_nom, lo, hi)
+    i = int(np.argmax(b - A @ np.clip(u_nom, lo, hi)))
+    a = A[i]
+    norm = float(np.max(np.abs(a)))
+    if not np.isfinite(norm) or norm == 0.0:
+        return np.zeros(3) if (np.all(lo <= 0) and np.all(hi >= 0)) else np.clip(np.zeros(3), lo, hi)
+    return scale_into_box(a / norm * float(np.max(np.abs(np.concatenate([lo, hi])))), lo, hi)
