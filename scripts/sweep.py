@@ -1,13 +1,15 @@
 """Random obstacle crossings in the closed loop (EKF estimate, noisy tracker).
 
     .venv/bin/python scripts/sweep.py --seed 1 -n 40 --planners safe,paper,none [--all] [--jobs 2]
+        [--safety lookahead=2 --safety hull_stretch=0 --safety hull_lateral=false ...]
 
 Draws ``n`` crossings with continuum.crossings.random_crossings (one 5 mm
 obstacle crossing the arm at a random height xi 0.3-1, heading, offset 0-15 mm
 and speed 4-12 mm/s; by default only crossings that some pose inside the
 tendon limits can clear, ``--all`` keeps the unavoidable ones too), runs each
 with each planner, prints the crossings that collide and one summary line per
-planner.
+planner. ``--safety key=value`` overrides a SafetyParams field in every run
+(docs/safe-planner.md uses it to reproduce its tables).
 """
 
 import argparse
@@ -17,7 +19,27 @@ from multiprocessing import Pool
 import numpy as np
 
 from continuum import crossings
+from continuum.params import SafetyParams
 from continuum.simulation import Simulation
+
+
+def safety_override(text):
+    """``key=value`` -> (key, value) for a SafetyParams field (bools: true/false)."""
+    key, sep, value = text.partition("=")
+    fields = {f.name: f for f in dataclasses.fields(SafetyParams)}
+    if not sep or key not in fields:
+        raise argparse.ArgumentTypeError(f"expected key=value with key one of {', '.join(fields)}; got {text!r}")
+    if isinstance(getattr(SafetyParams(), key), bool):
+        if value.lower() not in ("true", "false"):
+            raise argparse.ArgumentTypeError(f"{key} must be true or false; got {value!r}")
+        return key, value.lower() == "true"
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{key} must be a number; got {value!r}") from None
+    if not (np.isfinite(number) and number >= 0.0):
+        raise argparse.ArgumentTypeError(f"{key} must be a finite number >= 0; got {value!r}")
+    return key, number
 
 
 def run(args):
@@ -41,9 +63,13 @@ def main():
     p.add_argument("--planners", default="safe,paper,none")
     p.add_argument("--all", action="store_true", help="keep crossings no pose can clear")
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--safety", type=safety_override, action="append", default=[], metavar="KEY=VALUE",
+                   help="override a safe-planner setting (repeatable)")
     a = p.parse_args()
     planners = a.planners.split(",")
     scenarios = crossings.random_crossings(a.seed, n=a.n, feasible_only=not a.all)
+    if a.safety:
+        scenarios = [dataclasses.replace(s, safety=dataclasses.replace(s.safety, **dict(a.safety))) for s in scenarios]
     with Pool(a.jobs) as pool:
         results = pool.map(run, [(s, pl) for pl in planners for s in scenarios])
     for pl in planners:
