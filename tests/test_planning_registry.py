@@ -74,6 +74,8 @@ def test_planner_plan_dispatches_to_each_mode_with_its_inputs():
     assert planner.plan("safe", dataclasses.replace(inp, converged=False)).status == "hold: estimate not converged"
     with pytest.raises(ValueError, match="planner must be one of"):
         planner.plan("bogus", inp)
+    with pytest.raises(ValueError, match="planner input must be a PlanInput; got tuple"):
+        planner.plan("safe", (inp.q_hat, inp.P))
 
 
 def test_a_new_planner_is_one_registration(scratch_registry):

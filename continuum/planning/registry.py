@@ -88,4 +88,9 @@ class Planner:
         self.safety = safety
 
     def plan(self, mode: str, inp: PlanInput) -> PlanResult:
-        return get(mode).plan(inp, self.robot, self.field, self.safety)
+        """One tick's plan from mode ``mode``; ValueError for an unknown mode
+        or an input that is not a PlanInput."""
+        planner = get(mode)
+        if not isinstance(inp, PlanInput):
+            raise ValueError(f"planner input must be a PlanInput; got {type(inp).__name__}")
+        return planner.plan(inp, self.robot, self.field, self.safety)
