@@ -24,10 +24,9 @@ from typing import List, Optional
 
 import numpy as np
 
-from . import geometry, kinematics
+from . import geometry, kinematics, planning
 from .estimation import TendonEKF, as_covariance
 from .params import ObstacleSpec, Scenario, TargetSpec
-from . import planning
 from .planning import ObstacleState, PlanInput, Planner, PlanResult
 
 __all__ = ["Simulation", "Tick", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
