@@ -48,6 +48,7 @@ from typing import Any, Mapping, Optional, Tuple, Union
 
 from . import validation
 from .params import (
+    PAPER_TABLE_I,
     CircleTarget,
     EstimatorParams,
     FieldParams,
@@ -103,9 +104,6 @@ NAMED_PARTS = 6
 
 #: TOML's integer range (64-bit signed).
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
-
-#: Table I of the paper (the ``paper`` preset).
-PAPER_TABLE_I = {"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065}
 
 _TOP_KEYS = ("name", "description", "duration", "dt", "seed", "planner",
              "robot", "estimator", "sensor", "field", "safety", "target", "obstacles")

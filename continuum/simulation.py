@@ -24,11 +24,11 @@ from typing import List, Optional
 
 import numpy as np
 
-from . import geometry, kinematics, validation
+from . import geometry, kinematics, planning, validation
 from .estimation import TendonEKF, as_covariance
 from .params import ObstacleSpec, Scenario, TargetSpec
+from .planning import ObstacleState, PlanInput, Planner, PlanResult
 from .validation import MAX_OBSTACLES, MAX_STEPS, ParameterError
-from .planning import ObstacleState, Planner, PlanResult
 
 __all__ = ["Simulation", "Tick", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
 
@@ -221,7 +221,7 @@ class Simulation:
         return validation.check_changes(table, getattr(self._scenario, table), changes)
 
     def set_planner(self, mode: str) -> None:
-        """Switch the planner (one of continuum.params.PLANNERS)."""
+        """Switch the planner (one of the registered ``continuum.planning.names()``)."""
         self._replace(planner=validation.check_value("planner", mode))
 
     def set_field(self, **changes) -> None:
@@ -351,7 +351,8 @@ class Simulation:
 
         # 3. the planner (estimate only)
         try:
-            plan = self.planner.plan(sc.planner, q_est, P, target, target_velocity, obstacles, dt, converged)
+            plan = self.planner.plan(sc.planner, PlanInput(q_hat=q_est, P=P, target=target, target_velocity=target_velocity,
+                                                           obstacles=obstacles, dt=dt, converged=converged))
             u_planned = np.asarray(plan.u, dtype=float)
             if not np.all(np.isfinite(u_planned)):
                 raise FloatingPointError("planner returned a non-finite command")
