@@ -25,7 +25,7 @@ import time
 import traceback
 from collections import deque
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import viser
@@ -49,6 +49,27 @@ PLOT_WINDOW = 20.0  # s of history in the plots
 READOUT_PERIOD = 0.25  # s between read-out refreshes
 PLOT_PERIOD = 0.5  # s between plot refreshes
 NEW_OBSTACLE = ObstacleSpec(radius=0.005, position=(0.045, -0.035, 0.06), velocity=(0.0, 0.0, 0.0))
+
+
+def _same(new, old) -> bool:
+    """Whether a setting did not change (NaN counts as equal to NaN)."""
+    return new == old or (new != new and old != old)
+
+
+def _scenario_menu(scenario: Scenario, files: Mapping[str, Path]):
+    """The Scenario menu: name -> source (a built-in's name, a file the user
+    named on the command line, or the running scenario itself when it is
+    neither), and the menu name of the running scenario."""
+    sources: Dict[str, Union[str, Path, Scenario]] = {name: name for name in builtin_names()}
+    for name, path in files.items():
+        sources[str(name)] = Path(path)
+    if files:
+        current = str(next(iter(files)))
+    else:
+        current = scenario.name
+        if current not in sources:
+            sources[current] = scenario
+    return sources, current
 
 
 def _stamp() -> str:
@@ -99,17 +120,17 @@ class App:
 
     def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 8080,
                  output_dir="continuum-output", seed: Optional[int] = None, paused: bool = False,
-                 verbose: bool = False):
+                 verbose: bool = False, scenario_files: Optional[Mapping[str, Path]] = None):
         self.output_dir = Path(output_dir)
         self.scenario_name = scenario.name
+        self.scenario_sources, menu_name = _scenario_menu(scenario, scenario_files or {})
         self.sim = Simulation(scenario, seed=seed)
         self.dt = float(scenario.dt)
         self.controls = Controls(settings_from_scenario(scenario, paused=paused))
         self._applied: Settings = self.controls.settings
         self.server = viser.ViserServer(host=host, port=port, label="continuum-app", verbose=verbose)
         self.scene = SceneView(self.server, self.controls, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
-        names = builtin_names()
-        self.gui: Gui = build_gui(self.server, self, names, scenario.name)
+        self.gui: Gui = build_gui(self.server, self, tuple(self.scenario_sources), menu_name)
         self._next_uid = 0
         self.obstacle_uids: List[int] = []
         self._rebuild_world()
@@ -198,9 +219,17 @@ class App:
         """Restart at t = 0 with a new random initial estimate."""
         self.controls.command("reset", seed=seed)
 
-    def load_scenario(self, name_or_path: str) -> None:
-        """Restart with another scenario (a built-in name or a file)."""
-        self.controls.command("load_scenario", name=name_or_path)
+    def load_scenario(self, name: str) -> bool:
+        """Restart with the scenario of the Scenario menu called ``name`` (a
+        built-in or a file named on the command line). Any other name (a
+        path, say) is ignored and logged; returns whether it was known."""
+        source = self.scenario_sources.get(name) if isinstance(name, str) else None
+        if source is None:
+            log.warning("unknown scenario %s ignored (known: %s)", repr(name)[:80], ", ".join(self.scenario_sources))
+            self._status(f"unknown scenario {repr(name)[:80]} ignored")
+            return False
+        self.controls.command("load_scenario", name=source)
+        return True
 
     def add_obstacle(self, spec: Optional[ObstacleSpec] = None) -> None:
         self.controls.command("add_obstacle", spec=spec or NEW_OBSTACLE)
@@ -330,34 +359,40 @@ class App:
         self.gui.sync_obstacles(self.obstacle_uids, self.obstacle_uids[0] if self.obstacle_uids else None)
 
     def _apply_settings(self, s: Settings) -> None:
+        """Apply what changed since the last tick. A change the simulation
+        refuses is reported once and undone in the controls and the GUI, so
+        that it is not tried again every tick (and a NaN, which differs from
+        itself, is never a change)."""
         a, sim = self._applied, self.sim
-        try:
-            est = {k: getattr(s, k) for k in ("Q", "R") if getattr(s, k) != getattr(a, k)}
-            if est:
-                sim.set_estimator(**est)
-        except ValueError as exc:
-            self._report("filter", exc)
-        try:
-            fld = {k: getattr(s, k) for k in ("c", "eta", "rho0") if getattr(s, k) != getattr(a, k)}
-            if fld:
-                sim.set_field(**fld)
-        except ValueError as exc:
-            self._report("field", exc)
-        try:
-            if s.planner != a.planner:
-                sim.set_planner(s.planner)
-        except ValueError as exc:
-            self._report("planner", exc)
-        try:
-            sen = {k: getattr(s, k) for k in ("sigma", "dropout") if getattr(s, k) != getattr(a, k)}
-            if sen:
-                sim.set_sensor(**sen)
-        except ValueError as exc:
-            self._report("sensor", exc)
+        groups = ((("Q", "R"), "filter", sim.set_estimator), (("c", "eta", "rho0"), "field", sim.set_field),
+                  (("planner",), "planner", lambda planner: sim.set_planner(planner)),
+                  (("sigma", "dropout"), "sensor", sim.set_sensor))
+        refused: Dict[str, object] = {}
+        for keys, where, setter in groups:
+            changes = {k: getattr(s, k) for k in keys if not _same(getattr(s, k), getattr(a, k))}
+            if not changes:
+                continue
+            try:
+                setter(**changes)
+            except (ValueError, TypeError) as exc:
+                self._report(where, exc)
+                refused.update({k: getattr(a, k) for k in changes})
+        if refused:
+            self.controls.update(**refused)
+            s = dataclasses.replace(s, **refused)
+            self._show_refused(refused)
         if a.paused and not s.paused:
             self.error = None
             self.gui.show_error(None)
         self._applied = s
+
+    def _show_refused(self, good: Dict[str, object]) -> None:
+        """Show the values that stay in force after a refused change."""
+        for key, value in good.items():
+            if key in self.gui.sliders:
+                self.gui.sliders[key].set(value)
+            elif key == "planner":
+                self.gui.planner.value = value
 
     def _index(self, uid: int) -> Optional[int]:
         try:
@@ -380,7 +415,7 @@ class App:
             self._after_restart()
             self._status(f"reset: new random initial estimate (seed {sim.seed})")
         elif cmd.name == "load_scenario":
-            scenario = load_scenario(args["name"])
+            scenario = args["name"] if isinstance(args["name"], Scenario) else load_scenario(args["name"])
             sim.reset(scenario=scenario)
             self.scenario_name = scenario.name
             if scenario.dt != self.dt:

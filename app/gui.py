@@ -3,82 +3,48 @@
 Callbacks (run by viser on its thread pool) only call the :class:`~app.application.App`
 action methods, which write the shared snapshot; the loop thread refreshes
 the read-outs and plots through :meth:`Gui.show_readouts` / :meth:`Gui.show_plots`.
+Every value a browser sends passes the :class:`~app.widgets.InputGate` first,
+and every callback re-checks it (:func:`~app.widgets.on_checked`); numbers are
+typed into boxes and applied on Enter (:class:`~app.widgets.NumberField`).
 """
 
 from __future__ import annotations
 
-import math
-import threading
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Dict, Optional, Sequence
+from typing import TYPE_CHECKING, Dict, Optional, Sequence
 
 import numpy as np
 import viser
 from viser import uplot
 
+from .widgets import InputGate, NumberField, VectorField, on_checked
+
 if TYPE_CHECKING:  # pragma: no cover
     from .application import App
 
-__all__ = ["LogSlider", "Gui", "build_gui", "SLIDER_RANGES"]
+__all__ = ["Gui", "build_gui", "NUMBER_FIELDS", "POSITION_RANGE_MM", "VELOCITY_RANGE_MM_S"]
 
-#: Log10 ranges of the log-scaled sliders (name: (label, unit, lo, hi)).
-SLIDER_RANGES = {
-    "Q": ("Q", "m²", -14.0, -6.0),
-    "R": ("R", "m²", -10.0, -4.0),
-    "eta": ("eta", "", -11.0, -5.0),
-    "rho0": ("rho0", "m", -3.0, -0.7),
-    "c": ("c", "1/s", -1.0, 1.3),
-    "sigma": ("sigma", "m", -6.0, -2.0),
+#: The number fields: key -> (label, display unit, display units per stored
+#: unit, lo, hi (stored units), log scale).
+NUMBER_FIELDS = {
+    "Q": ("Q", "m²", 1.0, 1e-14, 1e-6, True),
+    "R": ("R", "m²", 1.0, 1e-10, 1e-4, True),
+    "eta": ("eta", "", 1.0, 1e-11, 1e-5, True),
+    "rho0": ("rho0", "mm", 1000.0, 1e-3, 0.2, True),
+    "c": ("c", "1/s", 1.0, 0.1, 20.0, True),
+    "sigma": ("sigma", "mm", 1000.0, 1e-6, 1e-2, True),
+    "dropout": ("dropout", "", 1.0, 0.0, 0.95, False),
 }
-_STEP = 0.01
+#: Move-to: each coordinate within this (mm).
+POSITION_RANGE_MM = (-300.0, 300.0)
+#: Velocity: each component within this (mm/s).
+VELOCITY_RANGE_MM_S = (-100.0, 100.0)
 
 
-def _fmt(value: float) -> str:
-    return f"{value:.1e}"
-
-
-class LogSlider:
-    """A slider over log10(value) whose label shows the value in scientific
-    notation. The exact value is kept: a slider position within half a step
-    of log10(value) leaves the value as it is (so Table I's 2.5e-7 stays
-    2.5e-7 and does not become 10**-6.60)."""
-
-    def __init__(self, gui: viser.GuiApi, key: str, value: float, on_change: Callable[[float], None], hint: str = ""):
-        label, unit, lo, hi = SLIDER_RANGES[key]
-        self.name, self.unit, self.lo, self.hi = label, unit, lo, hi
-        self._lock = threading.Lock()
-        self.value = float(value)
-        marks = tuple((float(e), f"1e{e}") for e in range(math.ceil(lo), math.floor(hi) + 1)
-                      if (e - math.ceil(lo)) % (2 if hi - lo > 5 else 1) == 0)
-        self.handle = gui.add_slider(self._label(), min=lo, max=hi, step=_STEP, initial_value=self._position(value),
-                                     marks=marks, hint=hint or f"log10 of {label}")
-        self._on_change = on_change
-
-        @self.handle.on_update
-        def _(event) -> None:
-            x = float(self.handle.value)
-            with self._lock:
-                if self.value > 0 and abs(x - math.log10(self.value)) <= _STEP / 2 + 1e-9:
-                    return
-                self.value = 10.0 ** x
-                value = self.value
-            self.handle.label = self._label()
-            self._on_change(value)
-
-    def _label(self) -> str:
-        unit = f" {self.unit}" if self.unit else ""
-        return f"{self.name} {_fmt(self.value)}{unit}"
-
-    def _position(self, value: float) -> float:
-        x = math.log10(value) if value > 0 else self.lo
-        return float(min(max(round(round(x / _STEP) * _STEP, 6), self.lo), self.hi))
-
-    def set(self, value: float) -> None:
-        """Show an exact value (from the server); does not call on_change."""
-        with self._lock:
-            self.value = float(value)
-        self.handle.label = self._label()
-        self.handle.value = self._position(value)
+def _field(gui: viser.GuiApi, key: str, value: float, on_change, hint: str) -> NumberField:
+    label, unit, scale, lo, hi, log = NUMBER_FIELDS[key]
+    return NumberField(gui, label, value, lo, hi, on_change, unit=unit, scale=scale, log=log,
+                       step=0.05 if key == "dropout" else None, hint=hint)
 
 
 @dataclass
@@ -91,13 +57,14 @@ class Gui:
     reset: viser.GuiButtonHandle
     scenario: viser.GuiDropdownHandle
     planner: viser.GuiDropdownHandle
-    sliders: Dict[str, LogSlider]
+    sliders: Dict[str, NumberField]
+    """The number fields by setting name (Q, R, eta, rho0, c, sigma, dropout)."""
     paper_values: viser.GuiButtonHandle
-    dropout: viser.GuiSliderHandle
+    dropout: NumberField
     obstacle: viser.GuiDropdownHandle
     motion: viser.GuiButtonGroupHandle
-    velocity: viser.GuiVector3Handle
-    position: viser.GuiVector3Handle
+    velocity: VectorField
+    position: VectorField
     add_obstacle: viser.GuiButtonHandle
     remove_obstacle: viser.GuiButtonHandle
     show_tendons: viser.GuiCheckboxHandle
@@ -112,14 +79,15 @@ class Gui:
     plot_error: viser.GuiUplotHandle
     plot_clearance: viser.GuiUplotHandle
     plot_tendons: viser.GuiUplotHandle
+    gate: InputGate
 
     # ---- called by the loop thread -------------------------------------------------
     def sync_settings(self, settings) -> None:
         """Show the values of a (new) scenario's settings."""
-        for key in ("Q", "R", "eta", "rho0", "c", "sigma"):
+        for key in NUMBER_FIELDS:
             self.sliders[key].set(getattr(settings, key))
-        self.planner.value = settings.planner
-        self.dropout.value = float(settings.dropout)
+        if settings.planner in self.planner.options:
+            self.planner.value = settings.planner
         self.pause.value = bool(settings.paused)
 
     def sync_obstacles(self, uids: Sequence[int], selected: Optional[int]) -> None:
@@ -135,9 +103,9 @@ class Gui:
 
     def selected_uid(self) -> Optional[int]:
         v = self.obstacle.value
-        if not v.startswith("obstacle "):
+        if not v.startswith("obstacle ") or not v[9:].isdigit():
             return None
-        return int(v.split()[1])
+        return int(v[9:])
 
     def show_error(self, text: Optional[str]) -> None:
         self.error.content = text or ""
@@ -190,26 +158,38 @@ def build_gui(server: viser.ViserServer, app: "App", scenario_names: Sequence[st
 
     with gui.add_folder("Gains (live)"):
         sliders = {
-            "Q": LogSlider(gui, "Q", s.Q, lambda v: app.set_param(Q=v), "filter process noise (times I), log10"),
-            "R": LogSlider(gui, "R", s.R, lambda v: app.set_param(R=v), "filter measurement noise (times I), log10"),
-            "eta": LogSlider(gui, "eta", s.eta, lambda v: app.set_param(eta=v), "repulsive gain, eq. (27), log10"),
-            "rho0": LogSlider(gui, "rho0", s.rho0, lambda v: app.set_param(rho0=v), "influence distance, eq. (25), log10"),
-            "c": LogSlider(gui, "c", s.c, lambda v: app.set_param(c=v), "attractive gain, eq. (26), log10"),
+            "Q": _field(gui, "Q", s.Q, lambda v: app.set_param(Q=v), "filter process noise (times I)"),
+            "R": _field(gui, "R", s.R, lambda v: app.set_param(R=v), "filter measurement noise (times I)"),
+            "eta": _field(gui, "eta", s.eta, lambda v: app.set_param(eta=v), "repulsive gain, eq. (27)"),
+            "rho0": _field(gui, "rho0", s.rho0, lambda v: app.set_param(rho0=v), "influence distance, eq. (25)"),
+            "c": _field(gui, "c", s.c, lambda v: app.set_param(c=v), "attractive gain, eq. (26)"),
         }
         paper_values = gui.add_button("Paper values (Table I)")
 
     with gui.add_folder("Sensor"):
-        sliders["sigma"] = LogSlider(gui, "sigma", s.sigma, lambda v: app.set_param(sigma=v),
-                                     "simulated tracker noise std, log10")
-        dropout = gui.add_slider("dropout", min=0.0, max=0.95, step=0.05, initial_value=float(s.dropout),
-                                 hint="probability that a tick has no measurement")
+        sliders["sigma"] = _field(gui, "sigma", s.sigma, lambda v: app.set_param(sigma=v),
+                                  "simulated tracker noise std")
+        sliders["dropout"] = dropout = _field(gui, "dropout", s.dropout, lambda v: app.set_param(dropout=v),
+                                              "probability that a tick has no measurement")
 
     with gui.add_folder("Obstacles"):
         obstacle = gui.add_dropdown("Selected", ("(none)",))
         motion = gui.add_button_group("Motion", ("scripted", "velocity", "hold"))
-        velocity = gui.add_vector3("Velocity (mm/s)", (-10.0, 0.0, 0.0), step=1.0)
-        position = gui.add_vector3("Move to (mm)", (50.0, 0.0, 50.0), step=1.0,
-                                   hint="hold the selected obstacle at this point")
+
+        def commit_velocity(v) -> None:  # a committed velocity sets the motion to it
+            uid = g.selected_uid()
+            if uid is not None:
+                app.set_obstacle_motion(uid, "velocity", v)
+
+        def commit_position(p) -> None:
+            uid = g.selected_uid()
+            if uid is not None:
+                app.move_obstacle(uid, p)
+
+        velocity = VectorField(gui, "Velocity", (-0.01, 0.0, 0.0), *VELOCITY_RANGE_MM_S, commit_velocity,
+                               unit="mm/s", scale=1000.0, hint="the selected obstacle moves at this velocity")
+        position = VectorField(gui, "Move to", (0.05, 0.0, 0.05), *POSITION_RANGE_MM, commit_position,
+                               unit="mm", scale=1000.0, hint="hold the selected obstacle at this point")
         add_obstacle = gui.add_button("Add obstacle", icon=viser.Icon.PLUS)
         remove_obstacle = gui.add_button("Remove selected", icon=viser.Icon.TRASH)
 
@@ -235,12 +215,10 @@ def build_gui(server: viser.ViserServer, app: "App", scenario_names: Sequence[st
             position=position, add_obstacle=add_obstacle, remove_obstacle=remove_obstacle,
             show_tendons=show_tendons, show_arrows=show_arrows, show_shells=show_shells, screenshot=screenshot,
             record=record, stop=stop, status=status, error=error, readouts=readouts, plot_error=plot_error,
-            plot_clearance=plot_clearance, plot_tendons=plot_tendons)
+            plot_clearance=plot_clearance, plot_tendons=plot_tendons, gate=InputGate.install(server))
 
-    # ---- callbacks: each only calls an App action ------------------------------------
-    @pause.on_update
-    def _(event) -> None:
-        app.set_param(paused=bool(pause.value))
+    # ---- callbacks: each only calls an App action, with a checked value ----------
+    on_checked(pause, lambda v: app.set_param(paused=v))
 
     @step.on_click
     def _(event) -> None:
@@ -250,42 +228,31 @@ def build_gui(server: viser.ViserServer, app: "App", scenario_names: Sequence[st
     def _(event) -> None:
         app.reset()
 
-    @scenario.on_update
-    def _(event) -> None:
-        if event.client is not None:  # not when the server shows the loaded one
-            app.load_scenario(scenario.value)
-
-    @planner.on_update
-    def _(event) -> None:
-        app.set_param(planner=planner.value)
+    on_checked(scenario, app.load_scenario, clients_only=True)  # not when the server shows the loaded one
+    on_checked(planner, lambda v: app.set_param(planner=v))
 
     @paper_values.on_click
     def _(event) -> None:
         app.paper_values()
 
-    @dropout.on_update
-    def _(event) -> None:
-        app.set_param(dropout=float(dropout.value))
-
-    @motion.on_click
-    def _(event) -> None:
+    def set_motion(mode: str) -> None:
         uid = g.selected_uid()
-        if uid is not None:
-            mode = {"hold": "dragged"}.get(motion.value, motion.value)
-            app.set_obstacle_motion(uid, mode, tuple(v / 1000.0 for v in velocity.value))
+        if uid is None:
+            return
+        if mode == "velocity":
+            app.set_obstacle_motion(uid, "velocity", velocity.value)
+        else:
+            app.set_obstacle_motion(uid, {"hold": "dragged"}.get(mode, mode))
 
-    @obstacle.on_update
-    def _(event) -> None:
+    on_checked(motion, set_motion)
+
+    def show_selected(_value) -> None:
         uid = g.selected_uid()
         p = app.obstacle_position(uid) if uid is not None else None
         if p is not None:
-            position.value = tuple(round(1000.0 * float(x), 1) for x in p)
+            position.set(p)
 
-    @position.on_update
-    def _(event) -> None:
-        uid = g.selected_uid()
-        if event.client is not None and uid is not None:
-            app.move_obstacle(uid, tuple(v / 1000.0 for v in position.value))
+    on_checked(obstacle, show_selected)
 
     @add_obstacle.on_click
     def _(event) -> None:
@@ -298,9 +265,7 @@ def build_gui(server: viser.ViserServer, app: "App", scenario_names: Sequence[st
             app.remove_obstacle(uid)
 
     for key, handle in (("show_tendons", show_tendons), ("show_arrows", show_arrows), ("show_shells", show_shells)):
-        def cb(event, key=key, handle=handle) -> None:
-            app.set_param(**{key: bool(handle.value)})
-        handle.on_update(cb)
+        on_checked(handle, lambda v, key=key: app.set_param(**{key: v}))
 
     @screenshot.on_click
     def _(event) -> None:

@@ -17,7 +17,7 @@ import sys
 import threading
 from typing import Optional, Sequence
 
-__all__ = ["main", "parse_args", "DEFAULT_SCENARIO"]
+__all__ = ["main", "parse_args", "scenario_files", "DEFAULT_SCENARIO"]
 
 #: An obstacle crossing the middle of the body, with a target (Fig. 8a).
 DEFAULT_SCENARIO = "obstacle-mid-x"
@@ -40,11 +40,23 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def scenario_files(arg: str, name: str, builtins) -> dict:
+    """The Scenario menu's entry for a ``--scenario FILE`` (name -> path; the
+    file's name is added when the scenario's name is a built-in's); empty for
+    a built-in name. The menu offers only these and the built-ins."""
+    if arg in builtins:
+        return {}
+    from pathlib import Path
+
+    path = Path(arg).resolve()
+    return {f"{name} ({path.name})" if name in builtins else name: path}
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    from continuum.scenarios import ScenarioError, load_scenario
+    from continuum.scenarios import ScenarioError, builtin_names, load_scenario
 
     try:
         scenario = load_scenario(args.scenario)
@@ -67,7 +79,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     try:
         app = App(scenario, host=args.host, port=args.port, output_dir=out, paused=args.paused,
-                  verbose=args.verbose)
+                  verbose=args.verbose, scenario_files=scenario_files(args.scenario, scenario.name, builtin_names()))
     except OSError as exc:
         print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2

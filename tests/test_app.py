@@ -129,14 +129,15 @@ def test_app_serves_locally_and_ticks(app):
 def test_sliders_reach_the_filter_and_the_planner(app):
     ticks_after(app, 2)
     g = app.gui
-    # exactly what a browser's slider move does: a new slider value, its callback
-    g.sliders["Q"].handle.value = -9.0
-    g.sliders["R"].handle.value = -7.0
-    g.sliders["eta"].handle.value = -8.0
-    g.sliders["rho0"].handle.value = -1.5
-    g.sliders["c"].handle.value = 0.5
-    g.sliders["sigma"].handle.value = -3.5
-    g.dropout.value = 0.25
+    # what a browser's track move does: a new track position (log10 of the
+    # value in m, m² ...), its callback
+    g.sliders["Q"].track.value = (-9.0,)
+    g.sliders["R"].track.value = (-7.0,)
+    g.sliders["eta"].track.value = (-8.0,)
+    g.sliders["rho0"].track.value = (-1.5,)
+    g.sliders["c"].track.value = (0.5,)
+    g.sliders["sigma"].track.value = (-3.5,)
+    g.dropout.track.value = (0.25,)
     g.planner.value = "paper"
     iterations_after(app, 3)
     sim = app.sim
@@ -149,7 +150,8 @@ def test_sliders_reach_the_filter_and_the_planner(app):
     assert sim.scenario.sensor.sigma == pytest.approx(10 ** -3.5, rel=1e-12)
     assert sim.scenario.sensor.dropout == 0.25
     assert sim.planner_mode == "paper"
-    assert g.sliders["Q"].handle.label.startswith("Q 1.0e-09")
+    assert g.sliders["Q"].box.value == "1e-09 m²"  # the box shows the value itself
+    assert g.sliders["rho0"].box.value == "31.6228 mm"  # 1000 * 10**-1.5, 6 digits
     # the obstacle shells follow rho0
     node = next(iter(app.scene.obstacles.values()))
     assert node["shell"].scale == pytest.approx(10 ** -1.5)
@@ -165,7 +167,7 @@ def test_paper_values_restore_table_one_exactly(app):
     assert sim.ekf.R[0, 0] == 2.5e-7  # not 10**-6.60: the slider keeps the exact value
     f = sim.planner.field
     assert (f.c, f.eta, f.rho0) == (2.0, 2e-9, 0.065)
-    assert app.gui.sliders["R"].handle.label.startswith("R 2.5e-07")
+    assert app.gui.sliders["R"].box.value == "2.5e-07 m²"
 
 
 def test_bad_values_are_reported_not_fatal(app):
