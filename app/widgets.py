@@ -229,9 +229,11 @@ def parse_vector(text: Any, n: int = 3, unit: str = "") -> Tuple[float, ...]:
             body = body[: -len(alias)].rstrip()
             break
     parts = [p for p in re.split(r"\s*,\s*|\s+", body) if p] if body else []
+    if len(parts) == n + 1 and unit and not re.fullmatch(_FLOAT, parts[-1]):
+        raise ValueError(f"unit {parts[-1]!r}: give {unit}")
     if len(parts) != n:
         raise ValueError(f"{n} numbers expected; got {len(parts)}")
-    return tuple(parse_number(p) for p in parts)
+    return tuple(parse_number(p, unit) for p in parts)
 
 
 def _aliases(unit: str) -> Tuple[str, ...]:
