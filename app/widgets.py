@@ -329,16 +329,16 @@ class NumberField:
         try:
             typed = parse_number(text, self.unit) / self.scale
         except ValueError as exc:
-            self._show_note(f"⚠ {exc}; kept {self.text()}")
             self.box.value = self.text()
+            self._show_note(f"⚠ {exc}; kept {self.text()}")
             return None
         value = self._clamp(typed)
         with self._lock:
             self.value = value
-        self._show_note("" if value == typed else f"clamped to {self.text(value)} ({'max' if value == self.hi else 'min'})")
         self.box.value = self.text()
         self.track.value = (self._position(value),)
         self._on_change(value)
+        self._show_note("" if value == typed else f"clamped to {self.text(value)} ({'max' if value == self.hi else 'min'})")
         return value
 
     def _on_track(self, position: Tuple[float, ...]) -> None:
@@ -399,15 +399,15 @@ class VectorField:
         try:
             typed = parse_vector(text, 3, self.unit)
         except ValueError as exc:
-            self._show_note(f"⚠ {exc}; kept {self.text()}")
             self.box.value = self.text()
+            self._show_note(f"⚠ {exc}; kept {self.text()}")
             return None
         shown = tuple(min(max(x, self.lo), self.hi) for x in typed)
         value = tuple(x / self.scale for x in shown)
         self.value = value
-        self._show_note("" if shown == typed else f"clamped to {self.text()}")
         self.box.value = self.text()
         self._on_commit(value)
+        self._show_note("" if shown == typed else f"clamped to {self.text()}")
         return value
 
     def set(self, value: Sequence[float]) -> None:
