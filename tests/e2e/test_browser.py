@@ -1,11 +1,10 @@
 """The app in a real headless Chromium: rendering, sliders, the Screenshot
-button, dragging an obstacle's gizmo, the update rate, several browsers."""
+button, dragging an obstacle's gizmo, typing a number, the update rate, several browsers."""
 
 from __future__ import annotations
 
 import io
 import math
-import re
 import threading
 import time
 
@@ -20,9 +19,6 @@ from app.scene import GIZMO_SCALE
 from continuum import geometry, kinematics
 
 pytestmark = pytest.mark.e2e
-
-LABELS = {"Q": "Q ", "R": "R ", "eta": "eta ", "rho0": "rho0 ", "c": "c "}
-
 
 def decode_frame(frame: bytes) -> dict:
     """viser's wire format: [8 B size][8 B compressed size][zstd msgpack][binary buffers]."""
@@ -47,11 +43,6 @@ def nonblank(png_or_image) -> float:
     a = np.asarray(im.convert("RGBA")).astype(int)
     rgb, alpha = a[..., :3], a[..., 3]
     return float(np.mean((alpha > 0) & (np.abs(rgb - 255).sum(axis=-1) > 30)))
-
-
-def slider_label(page, key):
-    """The label of a gain slider, e.g. 'Q 1.0e-10 m²'."""
-    return page.page.locator("label").filter(has_text=re.compile(rf"^{re.escape(LABELS[key])}\d"))
 
 
 def project(camera, p_world):
@@ -89,26 +80,66 @@ def test_scene_updates_reach_the_page_at_about_40_per_second(page, app):
     assert rate >= 25.0
 
 
-def test_the_five_sliders_are_there_and_moving_one_changes_the_server(page, app):
-    for key in LABELS:
-        assert slider_label(page, key).count() == 1, key
-    # the gain sliders come first, in panel order (then sensor sigma and dropout)
-    sliders = page.page.get_by_role("slider")
-    assert sliders.count() == 7
+def box_text(page, field) -> str:
+    """What the browser shows in a number field's box."""
+    return page.page.evaluate("uuid => " + JS_BOX + "(uuid).value", field.box._impl.uuid)
+
+
+#: A function of a box's uuid giving its <input> (its label points at the uuid).
+JS_BOX = ("(uuid => document.querySelector(`label[for='${uuid}']`)"
+          ".closest('.mantine-Flex-root').querySelector('input'))")
+
+
+def test_the_number_fields_are_there_and_a_track_click_changes_the_server(page, app):
+    g = app.gui
+    for key in ("Q", "R", "eta", "rho0", "c", "sigma", "dropout"):
+        field = g.sliders[key]
+        page.wait_until(lambda: box_text(page, field) == field.text(), 30, f"the {key} box to show {field.text()!r}")
+    assert box_text(page, g.sliders["rho0"]) == "65 mm"  # the value itself, in its unit
     before = app.sim.ekf.Q[0, 0]
     assert before == pytest.approx(1e-10)
-    q_slider = sliders.nth(0)
-    assert float(q_slider.get_attribute("aria-valuenow")) == pytest.approx(math.log10(before))
-    box = q_slider.locator("xpath=..").bounding_box()  # the track
-    page.page.mouse.click(box["x"] + 0.8 * box["width"], box["y"] + box["height"] / 2)
-    page.wait_until(lambda: app.sim.ekf.Q[0, 0] != before, 20, "Q to change on the server")
+    track = page.page.evaluate("uuid => { const r = document.getElementById(uuid).getBoundingClientRect();"
+                               " return [r.x, r.y, r.width, r.height]; }", g.sliders["Q"].track._impl.uuid)
+    page.page.mouse.click(track[0] + 0.8 * track[2], track[1] + track[3] / 2)
+    page.wait_until(lambda: app.sim.ekf.Q[0, 0] != before, 30, "Q to change on the server")
     page.wait(0.5)
-    value = float(app.gui.sliders["Q"].handle.value)
-    assert value > -10.0
-    assert app.sim.ekf.Q[0, 0] == pytest.approx(10.0 ** value, rel=1e-9)
-    # the label shows it in scientific notation
-    text = f"{LABELS['Q']}{10.0 ** value:.1e}"
-    page.wait_until(lambda: text in slider_label(page, "Q").inner_text(), 20, f"the label {text!r}")
+    position = g.sliders["Q"].track.value[0]
+    assert position > -10.0
+    assert app.sim.ekf.Q[0, 0] == pytest.approx(10.0 ** position, rel=1e-9)
+    # the box follows the track
+    text = g.sliders["Q"].text()
+    page.wait_until(lambda: box_text(page, g.sliders["Q"]) == text, 30, f"the box to show {text!r}")
+    app.paper_values()
+
+
+def test_typing_1e9_into_q_reaches_the_filter_only_on_enter_and_exactly(page, app, monkeypatch):
+    field = app.gui.sliders["Q"]
+    app.paper_values()
+    page.wait_until(lambda: box_text(page, field) == "1e-10 m²", 30, "the Q box at Table I")
+    applied = []  # every Q handed to the filter
+    real = app.sim.set_estimator
+
+    def recording(**kw):
+        if "Q" in kw:
+            applied.append(kw["Q"])
+        return real(**kw)
+
+    monkeypatch.setattr(app.sim, "set_estimator", recording)
+    page.page.evaluate("uuid => { const e = " + JS_BOX + "(uuid); e.focus(); e.select(); }", field.box._impl.uuid)
+    page.page.keyboard.type("1e-9", delay=120)
+    # every keystroke reaches the server as text (a slow browser: generous deadline) ...
+    page.wait_until(lambda: field.box.value == "1e-9", 60, "the typed text on the server")
+    k = app.loop.iterations
+    page.wait_until(lambda: app.loop.iterations > k + 10, 30, "ten loop iterations")
+    # ... and nothing of it reached the filter
+    assert applied == [] and app.sim.ekf.Q[0, 0] == 1e-10 and app.controls.settings.Q == 1e-10
+    page.page.keyboard.press("Enter")
+    page.wait_until(lambda: app.sim.ekf.Q[0, 0] != 1e-10, 60, "the committed Q in the filter")
+    np.testing.assert_array_equal(app.sim.ekf.Q, 1e-9 * np.eye(3))
+    assert applied == [1e-9]
+    assert field.track.value == (-9.0,)
+    page.wait_until(lambda: box_text(page, field) == "1e-09 m²", 30, "the box to show the applied value")
+    monkeypatch.undo()
     app.paper_values()
 
 
