@@ -90,7 +90,7 @@ JS_BOX = ("(uuid => document.querySelector(`label[for='${uuid}']`)"
           ".closest('.mantine-Flex-root').querySelector('input'))")
 
 
-def test_the_number_fields_are_there_and_a_track_click_changes_the_server(page, app):
+def test_the_number_fields_are_there_and_dragging_a_track_changes_the_server(page, app):
     g = app.gui
     for key in ("Q", "R", "eta", "rho0", "c", "sigma", "dropout"):
         field = g.sliders[key]
@@ -98,9 +98,17 @@ def test_the_number_fields_are_there_and_a_track_click_changes_the_server(page, 
     assert box_text(page, g.sliders["rho0"]) == "65 mm"  # the value itself, in its unit
     before = app.sim.ekf.Q[0, 0]
     assert before == pytest.approx(1e-10)
-    track = page.page.evaluate("uuid => { const r = document.getElementById(uuid).getBoundingClientRect();"
+    track = page.page.evaluate("uuid => { const r = document.getElementById(uuid)"
+                               ".querySelector('.multi-slider-track-container').getBoundingClientRect();"
                                " return [r.x, r.y, r.width, r.height]; }", g.sliders["Q"].track._impl.uuid)
-    page.page.mouse.click(track[0] + 0.8 * track[2], track[1] + track[3] / 2)
+    # the track moves its thumb while dragged: press, move right, release
+    mouse, y = page.page.mouse, track[1] + track[3] / 2
+    mouse.move(track[0] + 0.5 * track[2], y)
+    mouse.down()
+    for f in np.linspace(0.5, 0.8, 6)[1:]:
+        mouse.move(track[0] + f * track[2], y)
+        page.wait(0.05)
+    mouse.up()
     page.wait_until(lambda: app.sim.ekf.Q[0, 0] != before, 30, "Q to change on the server")
     page.wait(0.5)
     position = g.sliders["Q"].track.value[0]
