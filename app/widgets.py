@@ -143,12 +143,12 @@ class InputGate:
 
     async def handle(self, client_id, message: _messages.GuiUpdateMessage) -> None:
         """viser's handler for a browser's GUI update, behind the check."""
-        handle = self._handle_of(message.uuid)
+        handle = self._handle_of(message.uuid) if isinstance(message.uuid, str) else None
         if handle is None:
             return  # an element that does not (any longer) exist: viser drops it too
         try:
             if not isinstance(message.updates, dict) or set(message.updates) != {"value"}:
-                raise ValueError(f"only a value may be set; got {_show(sorted(map(str, message.updates)))}")
+                raise ValueError(f"only a value may be set; got {_show(message.updates)}")
             value = check_value(handle, message.updates["value"])
         except ValueError as exc:
             self._refuse(handle, client_id, exc)
@@ -272,7 +272,7 @@ class NumberField:
         self.label, self.unit, self.scale, self.log = label, unit, float(scale), log
         self.lo, self.hi = float(lo), float(hi)
         self._on_change = on_change
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # commits (thread pool) and track moves one at a time
         self.value = float(value)  # shown exactly, even outside the range (a scenario's own value)
         if log:
             self._t_lo, self._t_hi = math.log10(self.lo), math.log10(self.hi)
@@ -307,7 +307,10 @@ class NumberField:
         return tuple((float(e), format_number(10.0 ** e * self.scale)) for e in range(lo, hi + 1) if (e - lo) % every == 0)
 
     def _position(self, value: float) -> float:
-        t = math.log10(value) if self.log else value
+        if self.log:
+            t = math.log10(value) if value > 0 else self._t_lo
+        else:
+            t = value
         return float(min(max(round(round(t / self._step) * self._step, 9), self._t_lo), self._t_hi))
 
     def _clamp(self, value: float) -> float:
@@ -323,6 +326,10 @@ class NumberField:
         if the text was refused (the message is shown next to the box). The
         text shown for the current value keeps the exact value (it is
         rounded to 6 digits)."""
+        with self._lock:
+            return self._commit(text)
+
+    def _commit(self, text: str) -> Optional[float]:
         if isinstance(text, str) and text.strip() == self.text():
             self._show_note("")
             return self.value
@@ -333,8 +340,7 @@ class NumberField:
             self._show_note(f"⚠ {exc}; kept {self.text()}")
             return None
         value = self._clamp(typed)
-        with self._lock:
-            self.value = value
+        self.value = value
         self.box.value = self.text()
         self.track.value = (self._position(value),)
         self._on_change(value)
@@ -344,23 +350,22 @@ class NumberField:
     def _on_track(self, position: Tuple[float, ...]) -> None:
         t = position[0]
         with self._lock:
-            current = math.log10(self.value) if self.log else self.value
+            current = math.log10(self.value) if self.log and self.value > 0 else self.value
             if abs(t - current) <= self._step / 2 + 1e-9:
                 return  # the track sits on the value already (e.g. after set())
             self.value = self._clamp(10.0 ** t if self.log else t)
-            value = self.value
-        self._show_note("")
-        self.box.value = self.text()
-        self._on_change(value)
+            self._show_note("")
+            self.box.value = self.text()
+            self._on_change(self.value)
 
     def set(self, value: float) -> None:
         """Show a value the server chose (a new scenario, paper values);
         does not call the action."""
         with self._lock:
             self.value = float(value)
-        self._show_note("")
-        self.box.value = self.text()
-        self.track.value = (self._position(self.value),)
+            self._show_note("")
+            self.box.value = self.text()
+            self.track.value = (self._position(self.value),)
 
 
 class VectorField:
@@ -373,6 +378,7 @@ class VectorField:
                  hint: str = ""):
         self.label, self.unit, self.scale, self.lo, self.hi = label, unit, float(scale), float(lo), float(hi)
         self._on_commit = on_commit
+        self._lock = threading.Lock()  # commits run on viser's thread pool: one at a time
         self.value = tuple(float(x) for x in value)  # stored units
         with gui.add_form(None) as self.form:
             self.box = gui.add_text(f"{label} ({unit})" if unit else label, self.text(),
@@ -392,6 +398,10 @@ class VectorField:
     def commit(self, text: str) -> Optional[Tuple[float, float, float]]:
         """Apply a typed text: the value applied (stored units) or None if
         refused. The text shown for the current value applies it exactly."""
+        with self._lock:
+            return self._commit(text)
+
+    def _commit(self, text: str) -> Optional[Tuple[float, float, float]]:
         if isinstance(text, str) and text.strip() == self.text():
             self._show_note("")
             self._on_commit(self.value)

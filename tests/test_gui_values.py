@@ -168,6 +168,21 @@ def test_a_refused_update_reaches_nothing(app, client, what, get, updates):
         wait_for(lambda: not app.controls.settings.paused, what="un-pause")
 
 
+def test_malformed_update_messages_are_dropped(app, client):
+    g = app.gui
+    settled(app, client)
+    before = app.controls.settings
+    uuid = g.planner._impl.uuid
+    for raw in ({"type": "GuiUpdateMessage", "uuid": uuid, "updates": 5},
+                {"type": "GuiUpdateMessage", "uuid": uuid, "updates": ["value"]},
+                {"type": "GuiUpdateMessage", "uuid": [uuid], "updates": {"value": "none"}},
+                {"type": "GuiUpdateMessage", "uuid": "no-such-element", "updates": {"value": "none"}}):
+        client.ws.send(msgspec.msgpack.encode(raw))
+    settled(app, client)
+    assert app.controls.settings.planner == before.planner and app.sim.planner_mode == before.planner
+    assert app.loop.is_alive()
+
+
 def test_the_scenario_menu_never_loads_a_path(app, client, tmp_path):
     toml = tmp_path / "evil.toml"
     toml.write_text('name = "evil"\n')
@@ -401,6 +416,8 @@ def test_a_number_field_keeps_box_and_track_in_step(server):
     f.set(3e-9)  # the server shows a value: no action, both follow
     assert applied[-1] == pytest.approx(1e-8, rel=1e-12) and f.box.value == "3e-09 m²" and f.value == 3e-9
     assert f.commit(f.box.value) == 3e-9  # the shown text keeps the exact value
+    z = NumberField(server.gui, "eta", 0.0, 1e-11, 1e-5, applied.append, log=True)  # a scenario's 0 is shown
+    assert z.box.value == "0" and z.track.value == (-11.0,)
 
 
 def test_a_vector_field_clamps_each_component(server):
