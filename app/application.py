@@ -9,8 +9,9 @@ Threads:
 - viser's **callback pool** runs the GUI and gizmo callbacks: they call the
   action methods below, which only write the snapshot (:class:`~app.controls.Controls`),
   except :meth:`App.screenshot` which waits on its browser there;
-- a short-lived **saver thread** per finished recording compresses and writes
-  the files, so that the loop never waits on it.
+- a short-lived **saver thread** per finished recording (and per finished
+  scene part of one, see :mod:`app.recording`) compresses and writes the
+  files, so that the loop never waits on it.
 """
 
 from __future__ import annotations
@@ -30,15 +31,15 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 import viser
 
-from continuum import viz
+from continuum import geometry, viz
 from continuum.params import ObstacleSpec, Scenario
-from continuum.recorder import Recorder
 from continuum.scenarios import builtin_names, load_scenario
 from continuum.simulation import Simulation
 
 from .controls import PAPER_VALUES, Controls, Settings, settings_from_scenario
 from .gui import Gui, build_gui
 from .loop import LoopThread
+from .recording import DEFAULT_MAX_RECORD_S, Recording, check_max_record_s
 from .scene import SceneView
 
 __all__ = ["App"]
@@ -49,43 +50,26 @@ PLOT_WINDOW = 20.0  # s of history in the plots
 READOUT_PERIOD = 0.25  # s between read-out refreshes
 PLOT_PERIOD = 0.5  # s between plot refreshes
 NEW_OBSTACLE = ObstacleSpec(radius=0.005, position=(0.045, -0.035, 0.06), velocity=(0.0, 0.0, 0.0))
+#: The most obstacles the app runs; the Add button refuses more.
+MAX_OBSTACLES = 64
+#: Where the Add button puts a new obstacle: the first of these (m) that keeps
+#: NEW_OBSTACLE_BODY_GAP from the arm and NEW_OBSTACLE_GAP from every obstacle.
+NEW_OBSTACLE_SPOTS = np.vstack([np.asarray(NEW_OBSTACLE.position, dtype=float).reshape(1, 3),
+                                geometry.ring_points((0.06, 0.08, 0.10, 0.12), (0.06, 0.03, 0.09, 0.12), 12)])
+NEW_OBSTACLE_BODY_GAP = 0.02  # m, surface to surface
+NEW_OBSTACLE_GAP = 0.005  # m, surface to surface
 
 
 def _stamp() -> str:
     return _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
 
 
-class _Recording:
-    """A session being recorded: two scene serializers (one for the .viser
-    file, one for the HTML player: each can be serialized only once) and the
-    time series."""
-
-    def __init__(self, server: viser.ViserServer, base: Path):
-        self.base = base
-        self.scene = server.get_scene_serializer()
-        self.player = server.get_scene_serializer()
-        self.series = Recorder()
-        self.started = time.monotonic()
-        self.ticks = 0
-
-    def tick(self, tick, dt: float) -> None:
-        self.scene.insert_sleep(dt)
-        self.player.insert_sleep(dt)
-        self.series.append(tick)
-        self.ticks += 1
-
-    def save(self) -> List[Path]:
-        paths = []
-        viser_path = self.base.with_suffix(".viser")
-        viser_path.write_bytes(self.scene.serialize())
-        paths.append(viser_path)
-        html_path = self.base.with_suffix(".html")
-        html_path.write_text(self.player.as_html(), encoding="utf-8")
-        paths.append(html_path)
-        if len(self.series):
-            paths.append(Path(self.series.save_csv(self.base.with_suffix(".csv"))))
-            paths.append(Path(self.series.save_npz(self.base.with_suffix(".npz"))))
-        return paths
+def _duration(seconds: float) -> str:
+    """``42.0 s`` or ``10 min 0 s``."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, rest = divmod(int(round(seconds)), 60)
+    return f"{minutes} min {rest} s"
 
 
 class App:
@@ -99,8 +83,9 @@ class App:
 
     def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 8080,
                  output_dir="continuum-output", seed: Optional[int] = None, paused: bool = False,
-                 verbose: bool = False):
+                 verbose: bool = False, max_record_s: float = DEFAULT_MAX_RECORD_S):
         self.output_dir = Path(output_dir)
+        self.max_record_s = check_max_record_s(max_record_s)
         self.scenario_name = scenario.name
         self.sim = Simulation(scenario, seed=seed)
         self.dt = float(scenario.dt)
@@ -123,7 +108,7 @@ class App:
         self._history: deque = deque(maxlen=int(round(PLOT_WINDOW / self.dt)) + 1)
         self._last_readout = 0.0
         self._last_plot = 0.0
-        self._recording: Optional[_Recording] = None
+        self._recording: Optional[Recording] = None
         self._savers: List[threading.Thread] = []
         self._status_lines: deque = deque(maxlen=4)
         self._screenshots_in_progress: set = set()
@@ -202,8 +187,14 @@ class App:
         """Restart with another scenario (a built-in name or a file)."""
         self.controls.command("load_scenario", name=name_or_path)
 
-    def add_obstacle(self, spec: Optional[ObstacleSpec] = None) -> None:
-        self.controls.command("add_obstacle", spec=spec or NEW_OBSTACLE)
+    def add_obstacle(self, spec: Optional[ObstacleSpec] = None) -> bool:
+        """Add ``spec``, or (None: the Add button) a NEW_OBSTACLE at the first
+        free spot of NEW_OBSTACLE_SPOTS. False, with a status message, when
+        MAX_OBSTACLES already run (checked again when the loop applies it)."""
+        if len(self.obstacle_uids) >= MAX_OBSTACLES:
+            self._status(f"⚠ add obstacle: at most {MAX_OBSTACLES} obstacles; remove one first")
+            return False
+        return self.controls.command("add_obstacle", spec=spec)
 
     def remove_obstacle(self, uid: int) -> None:
         self.controls.command("remove_obstacle", uid=uid)
@@ -396,7 +387,10 @@ class App:
             self._after_restart()
             self._status(f"loaded scenario **{scenario.name}**")
         elif cmd.name == "add_obstacle":
-            i = sim.add_obstacle(args["spec"])
+            if len(sim.obstacles) >= MAX_OBSTACLES:
+                raise ValueError(f"at most {MAX_OBSTACLES} obstacles; remove one first")
+            spec = args.get("spec") or self._new_obstacle_spec()
+            i = sim.add_obstacle(spec)
             uid = self._new_uid()
             self.obstacle_uids.append(uid)
             info = sim.obstacle_info()
@@ -418,17 +412,11 @@ class App:
         elif cmd.name == "record_start":
             if self._recording is None:
                 self.output_dir.mkdir(parents=True, exist_ok=True)
-                self._recording = _Recording(self.server, self.output_dir / f"session-{_stamp()}")
+                self._recording = Recording(self.server, self.output_dir / f"session-{_stamp()}", self.max_record_s)
                 self.gui.show_recording(True)
-                self._status(f"recording to `{self._recording.base}.*`")
+                self._status(f"recording to `{self._recording.base}.*` (at most {_duration(self.max_record_s)})")
         elif cmd.name == "record_stop":
-            if self._recording is not None:
-                rec, self._recording = self._recording, None
-                self.gui.show_recording(False)
-                self._status(f"saving `{rec.base}.*` ...")
-                saver = threading.Thread(target=self._save_recording, args=(rec,), name="continuum-saver", daemon=True)
-                self._savers.append(saver)
-                saver.start()
+            self._finish_recording("")
         else:
             raise ValueError(f"unknown command {cmd.name!r}")
         return False
@@ -440,7 +428,31 @@ class App:
         self.error = None
         self.gui.show_error(None)
 
-    def _save_recording(self, rec: _Recording) -> None:
+    def _new_obstacle_spec(self) -> ObstacleSpec:
+        """NEW_OBSTACLE at the first spot clear of the arm and of every obstacle;
+        ValueError if there is none."""
+        sim = self.sim
+        robot = sim.scenario.robot
+        info = sim.obstacle_info()
+        i = geometry.first_clear_position(
+            NEW_OBSTACLE_SPOTS, NEW_OBSTACLE.radius, sim.q_true, robot.radius, robot.d,
+            [p for p, _, _ in info], [r for _, r, _ in info], NEW_OBSTACLE_BODY_GAP, NEW_OBSTACLE_GAP)
+        if i is None:
+            raise ValueError("no free spot for a new obstacle near the arm; move or remove one first")
+        return dataclasses.replace(NEW_OBSTACLE, position=tuple(float(x) for x in NEW_OBSTACLE_SPOTS[i]))
+
+    def _finish_recording(self, why: str) -> None:
+        """End the recording in progress (if any) and save it on a saver thread."""
+        if self._recording is None:
+            return
+        rec, self._recording = self._recording, None
+        self.gui.show_recording(False)
+        self._status(f"{why}saving `{rec.base}.*` ...")
+        saver = threading.Thread(target=self._save_recording, args=(rec,), name="continuum-saver", daemon=True)
+        self._savers.append(saver)
+        saver.start()
+
+    def _save_recording(self, rec: Recording) -> None:
         try:
             paths = rec.save()
             self.last_recording = paths
@@ -504,8 +516,11 @@ class App:
                               tuple(1000.0 * tick.q_true), tuple(1000.0 * tick.q_est)))
         with self.server.atomic():
             self.scene.update(tick, self.obstacle_uids, self.sim.scenario.field.psp, snap.settings, snap.dragging)
-            if self._recording is not None:
-                self._recording.tick(tick, self.dt)
+        rec = self._recording
+        if rec is not None:
+            rec.tick(tick, self.dt)
+            if rec.full:
+                self._finish_recording(f"the recording reached its cap of {_duration(rec.max_s)}: ")
         now = time.monotonic()
         if now - self._last_plot >= PLOT_PERIOD and len(self._history) >= 2:
             self._last_plot = now
@@ -546,6 +561,8 @@ class App:
             for uid, (position, _, motion) in zip(self.obstacle_uids, self.sim.obstacle_info()):
                 lines.append(f"| obstacle {uid} | {motion}, ("
                              + ", ".join(f"{1000 * x:.0f}" for x in position) + ") mm |")
-        if self._recording is not None:
-            lines.append(f"| recording | {self._recording.ticks * self.dt:.1f} s |")
+        rec = self._recording
+        if rec is not None:
+            lines.append(f"| recording | {_duration(rec.duration)} of at most {_duration(rec.max_s)}, "
+                         f"{rec.size / 1e6:.1f} MB written |")
         return "\n".join(lines)

@@ -9,13 +9,23 @@ simulation. Nothing here touches the simulation or the scene.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import threading
+from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 from continuum.params import Scenario
 
-__all__ = ["Settings", "Command", "Snapshot", "Controls", "PAPER_VALUES", "settings_from_scenario"]
+__all__ = ["Settings", "Command", "Snapshot", "Controls", "PAPER_VALUES", "settings_from_scenario",
+           "MAX_QUEUED_COMMANDS", "COMMANDS_PER_TICK"]
+
+log = logging.getLogger("continuum.app")
+
+#: Commands waiting for the loop at most; more (a burst of clicks) are dropped and logged.
+MAX_QUEUED_COMMANDS = 64
+#: Commands one loop iteration applies at most; the rest wait for the next ticks.
+COMMANDS_PER_TICK = 4
 
 #: Table I of the paper: the "paper values" button restores these.
 PAPER_VALUES = {"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065}
@@ -85,7 +95,10 @@ class Controls:
     def __init__(self, settings: Settings):
         self._lock = threading.Lock()
         self._settings = settings
-        self._commands: List[Command] = []
+        self._commands: deque = deque()
+        self.dropped_commands = 0
+        """Commands refused because :data:`MAX_QUEUED_COMMANDS` were waiting."""
+        self._burst = False
         self._obstacle_poses: Dict[int, Tuple[float, float, float]] = {}
         self._target_pose: Optional[Tuple[float, float, float]] = None
         self._dragging: Dict[str, int] = {}
@@ -101,9 +114,19 @@ class Controls:
         with self._lock:
             self._settings = settings
 
-    def command(self, name: str, /, **args) -> None:
+    def command(self, name: str, /, **args) -> bool:
+        """Queue a one-off action for the loop; False (and logged) if
+        :data:`MAX_QUEUED_COMMANDS` are already waiting: it is dropped."""
         with self._lock:
-            self._commands.append(Command(name, dict(args)))
+            if len(self._commands) < MAX_QUEUED_COMMANDS:
+                self._commands.append(Command(name, dict(args)))
+                self._burst = False
+                return True
+            self.dropped_commands += 1
+            first_of_burst, self._burst = not self._burst, True
+        if first_of_burst:  # once per burst, not once per click
+            log.warning("command %r dropped: %d commands already wait for the loop", name, MAX_QUEUED_COMMANDS)
+        return False
 
     def drag_obstacle(self, uid: int, position, phase: str = "update") -> None:
         self._drag(f"obstacle/{uid}", phase)
@@ -134,17 +157,18 @@ class Controls:
             return self._settings
 
     def take(self) -> Snapshot:
-        """The loop's consistent copy: current settings, the pending commands
-        and poses (which are consumed), and which gizmos are held."""
+        """The loop's consistent copy: current settings, the oldest
+        :data:`COMMANDS_PER_TICK` pending commands and the poses (which are
+        consumed), and which gizmos are held."""
         with self._lock:
+            n = min(COMMANDS_PER_TICK, len(self._commands))
             snap = Snapshot(
                 settings=self._settings,
-                commands=tuple(self._commands),
+                commands=tuple(self._commands.popleft() for _ in range(n)),
                 obstacle_poses=dict(self._obstacle_poses),
                 target_pose=self._target_pose,
                 dragging=frozenset(self._dragging),
             )
-            self._commands.clear()
             self._obstacle_poses.clear()
             self._target_pose = None
         return snap

@@ -1,11 +1,12 @@
 """``continuum-app``: the browser app (also ``python -m app``).
 
     continuum-app [--host 127.0.0.1] [--port 8080] [--scenario NAME|FILE] [--output-dir DIR]
+                  [--record] [--max-record-s 600]
 
 Serves the live estimate/plan loop in viser and prints the URL actually
 served (viser moves to the next free port when the port is taken). Ctrl-C
 ends it: the loop thread is stopped and joined, a recording in progress is
-saved, the server is stopped.
+saved, the server is stopped. SIGTERM does the same.
 """
 
 from __future__ import annotations
@@ -36,6 +37,10 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     p.add_argument("--output-dir", default="continuum-output",
                    help="where screenshots and recordings go (default ./continuum-output)")
     p.add_argument("--paused", action="store_true", help="start paused")
+    p.add_argument("--record", action="store_true", help="start recording at launch")
+    p.add_argument("--max-record-s", default="600", metavar="S",
+                   help="longest recording in seconds of simulated time; it stops and saves itself "
+                        "there (default 600)")
     p.add_argument("--verbose", action="store_true", help="log more (and show viser's own banner)")
     return p.parse_args(argv)
 
@@ -50,6 +55,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         scenario = load_scenario(args.scenario)
     except (ScenarioError, OSError, ValueError) as exc:
         print(f"continuum-app: {exc}", file=sys.stderr)
+        return 2
+    from .recording import check_max_record_s
+
+    try:
+        max_record_s = check_max_record_s(args.max_record_s)
+    except ValueError as exc:
+        print(f"continuum-app: --max-record-s: {exc}", file=sys.stderr)
         return 2
     if not (0 <= args.port <= 65535):
         print(f"continuum-app: --port must be 0-65535; got {args.port}", file=sys.stderr)
@@ -67,11 +79,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     try:
         app = App(scenario, host=args.host, port=args.port, output_dir=out, paused=args.paused,
-                  verbose=args.verbose)
+                  verbose=args.verbose, max_record_s=max_record_s)
     except OSError as exc:
         print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2
     app.start()
+    if args.record:
+        app.start_recording()
     print(f"continuum-app: scenario {scenario.name!r} at {app.url}  (Ctrl-C to stop)", flush=True)
     if args.host in ("0.0.0.0", "::"):
         print(f"continuum-app: listening on every interface ({args.host}), port {app.port}", flush=True)

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import kinematics
 
-__all__ = ["closest_points", "clearances", "DEFAULT_SAMPLES"]
+__all__ = ["closest_points", "clearances", "sphere_gaps", "first_clear_position", "ring_points", "DEFAULT_SAMPLES"]
 
 #: Samples along the backbone for the coarse search (spacing ell/32).
 DEFAULT_SAMPLES = 33
@@ -62,3 +62,37 @@ def clearances(q, centers, obstacle_radii, body_radius, d=0.0134, samples: int =
     xi_star, _, dist = closest_points(q, centers, d, samples)
     radii = np.asarray(obstacle_radii, dtype=float).reshape(-1)
     return dist - float(body_radius) - radii, xi_star
+
+
+def sphere_gaps(center, radius, centers, radii):
+    """Surface-to-surface gaps (M,) between one sphere (``center`` (3,),
+    ``radius``) and M spheres (``centers`` (M, 3), ``radii`` (M,)): the centre
+    distance minus both radii, negative when they intersect."""
+    centers = np.asarray(centers, dtype=float).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=float).reshape(-1)
+    return np.linalg.norm(centers - np.asarray(center, dtype=float), axis=1) - float(radius) - radii
+
+
+def first_clear_position(candidates, radius, q, body_radius, d, centers, radii, body_gap, sphere_gap):
+    """The first of ``candidates`` (K, 3) where a sphere of ``radius`` keeps at
+    least ``body_gap`` of clearance from the body (tendon lengths ``q``) and at
+    least ``sphere_gap`` between its surface and every sphere (``centers``
+    (M, 3), ``radii`` (M,)); its index into ``candidates``, or None if none does."""
+    candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
+    if len(candidates) == 0:
+        return None
+    body, _ = clearances(q, candidates, np.full(len(candidates), float(radius)), body_radius, d)
+    for i in np.flatnonzero(body >= body_gap):
+        if np.all(sphere_gaps(candidates[i], radius, centers, radii) >= sphere_gap):
+            return int(i)
+    return None
+
+
+def ring_points(distances, heights, per_ring: int):
+    """Points on horizontal rings around the z axis (the straight arm's axis):
+    for each distance from the axis (m), each height (m), ``per_ring`` points
+    evenly spaced in angle starting at -y; (len(distances) * len(heights) *
+    per_ring, 3), in that nesting order."""
+    angles = -np.pi / 2 + 2 * np.pi * np.arange(int(per_ring)) / int(per_ring)
+    points = [(r * np.cos(a), r * np.sin(a), z) for r in distances for z in heights for a in angles]
+    return np.array(points, dtype=float).reshape(-1, 3)

@@ -57,7 +57,7 @@ from typing import Dict, List
 
 import numpy as np
 
-__all__ = ["Recorder", "SCALAR_COLUMNS", "VECTOR_COLUMNS"]
+__all__ = ["Recorder", "read_csv", "SCALAR_COLUMNS", "VECTOR_COLUMNS"]
 
 _NAN = math.nan
 
@@ -191,10 +191,10 @@ class Recorder:
             cols[f"obstacle_{j + 1}_present"] = arrays["obstacle_present"][:, j]
         return cols
 
-    def save_csv(self, path) -> Path:
-        """Write one header row of column names, then one row per tick.
-        Floats are written with repr (exact); booleans as 0/1; NaN as ``nan``."""
-        path = Path(path)
+    def csv_rows(self):
+        """The CSV table as text: (column names, rows of fields). Floats are
+        written with repr (exact); booleans and integers as digits; NaN as
+        ``nan``."""
         cols = self.columns()
         names = list(cols)
         converted = []
@@ -208,8 +208,56 @@ class Recorder:
                 converted.append([repr(float(v)) for v in col])
             else:
                 converted.append([str(v) for v in col])
+        return names, list(zip(*converted))
+
+    def save_csv(self, path) -> Path:
+        """Write one header row of column names, then one row per tick (the
+        fields of :meth:`csv_rows`)."""
+        path = Path(path)
+        names, rows = self.csv_rows()
         with path.open("w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(names)
-            writer.writerows(zip(*converted))
+            writer.writerows(rows)
         return path
+
+
+def read_csv(path) -> Dict[str, np.ndarray]:
+    """The arrays of :meth:`Recorder.arrays` from a CSV written by
+    :meth:`Recorder.save_csv` (exact: floats were written with repr).
+    Raises ValueError for a file that is not such a table."""
+    with Path(path).open(newline="") as fh:
+        reader = csv.reader(fh)
+        names = next(reader, None)
+        if names is None:
+            raise ValueError(f"{path}: empty file, expected a header row")
+        rows = list(reader)
+    for i, row in enumerate(rows):
+        if len(row) != len(names):
+            raise ValueError(f"{path}: row {i + 2} has {len(row)} fields, the header {len(names)}")
+    columns = dict(zip(names, zip(*rows))) if rows else {name: () for name in names}
+    n = len(rows)
+
+    def column(name: str, dtype) -> np.ndarray:
+        if name not in columns:
+            raise ValueError(f"{path}: no column {name!r}")
+        text = columns[name]
+        if dtype == np.bool_:
+            return np.array(text, dtype=np.int64).reshape(n).astype(bool)
+        return np.array(text, dtype=dtype).reshape(n)
+
+    out: Dict[str, np.ndarray] = {}
+    for name, dtype in SCALAR_COLUMNS.items():
+        out[name] = column(name, dtype)
+    for name, suffixes in VECTOR_COLUMNS.items():
+        out[name] = np.stack([column(f"{name}_{s}", np.float64) for s in suffixes], axis=1).reshape(n, 3)
+    out["status"] = np.array(columns.get("status", ()), dtype=np.str_).reshape(n)
+    m = sum(1 for name in names if name.startswith("obstacle_") and name.endswith("_radius"))
+    out["obstacle_positions"] = np.stack(
+        [np.stack([column(f"obstacle_{j + 1}_{s}", np.float64) for s in "xyz"], axis=1) for j in range(m)],
+        axis=1).reshape(n, m, 3) if m else np.zeros((n, 0, 3))
+    out["obstacle_radii"] = np.stack([column(f"obstacle_{j + 1}_radius", np.float64) for j in range(m)],
+                                     axis=1).reshape(n, m) if m else np.zeros((n, 0))
+    out["obstacle_present"] = np.stack([column(f"obstacle_{j + 1}_present", np.bool_) for j in range(m)],
+                                       axis=1).reshape(n, m) if m else np.zeros((n, 0), dtype=bool)
+    return out
