@@ -1,11 +1,14 @@
-"""A session being recorded: the scene in parts, the time series streamed to disk.
+"""A session being recorded: the time series streamed to disk, the scene in parts.
 
 What a :class:`Recording` holds in memory is bounded whatever its length:
 
-- the **time series** goes to ``<base>.csv.part`` as ticks arrive (rows of
-  :meth:`continuum.recorder.Recorder.csv_rows`, :data:`CHUNK_TICKS` at a time);
-  :meth:`Recording.save` turns it into ``<base>.csv`` (one header, every row
-  padded to the most obstacles seen) and ``<base>.npz`` read back from it;
+- the **time series**: every :data:`CHUNK_TICKS` ticks a writer thread appends
+  their CSV rows (:meth:`continuum.recorder.Recorder.csv_rows`) to
+  ``<base>.csv.part`` and the raw bytes of their arrays to ``<base>.npz.part``
+  (their dtypes and shapes are kept in memory: a few numbers per chunk); :meth:`Recording.save` joins them into ``<base>.csv`` (one
+  header, rows padded with absent obstacles to the most seen) and
+  ``<base>.npz`` (uncompressed; the columns of
+  :meth:`continuum.recorder.Recorder.arrays`);
 - the **scene** (viser's scene serializer, which keeps every message it sees)
   is cut into parts of :data:`SCENE_PART_S` seconds: each finished part is
   written by a saver thread as ``<base>.viser`` + ``<base>.html`` (the first)
@@ -13,8 +16,8 @@ What a :class:`Recording` holds in memory is bounded whatever its length:
   starts from the whole scene as it was then).
 
 So :meth:`Recording.save` (the Stop button, the duration cap, Ctrl-C or
-SIGTERM) only has to compress the last part and finish the files, a few
-seconds whatever the length. All methods but :meth:`save` run on the loop
+SIGTERM) only compresses the last scene part and copies the streamed files,
+a few seconds whatever the length. :meth:`Recording.tick` runs on the loop
 thread.
 """
 
@@ -22,15 +25,18 @@ from __future__ import annotations
 
 import base64
 import csv
+import io
 import logging
 import math
+import queue
 import threading
 from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
+import numpy as np
 import viser
 
-from continuum.recorder import Recorder, read_csv
+from continuum.recorder import Recorder
 
 __all__ = ["Recording", "DEFAULT_MAX_RECORD_S", "SCENE_PART_S", "CHUNK_TICKS", "scene_files",
            "check_max_record_s"]
@@ -41,15 +47,17 @@ log = logging.getLogger("continuum.app")
 DEFAULT_MAX_RECORD_S = 600.0
 #: Seconds of scene per .viser/.html part.
 SCENE_PART_S = 15.0
-#: Ticks kept in memory before their rows are appended to the CSV.
-CHUNK_TICKS = 40
+#: Ticks kept in memory before they are handed to the writer thread.
+CHUNK_TICKS = 80
 
 #: Where viser's player page carries the recording (base64 of the .viser bytes).
 _EMBED_MARK = 'window.__VISER_EMBED_DATA__="'
 
-#: The fields of a CSV row before the per-obstacle ones, and their count per obstacle.
+#: The CSV fields of one obstacle, and their values for an absent one.
 _OBSTACLE_FIELDS = ("x", "y", "z", "radius", "present")
 _ABSENT = ("0.0", "0.0", "0.0", "0.0", "0")
+#: Arrays with one column per obstacle (padded with absent ones when joined).
+_OBSTACLE_ARRAYS = ("obstacle_positions", "obstacle_radii", "obstacle_present")
 
 
 def check_max_record_s(value) -> float:
@@ -79,6 +87,121 @@ def scene_files(serializer: viser.infra.StateSerializer) -> Tuple[bytes, str]:
     return base64.b64decode(html[start:end]), html
 
 
+class SeriesWriter:
+    """Streams chunks of ticks (:class:`~continuum.recorder.Recorder`) to
+    ``<base>.csv.part`` and ``<base>.npz.part`` on its own thread;
+    :meth:`finish` joins them into ``<base>.csv`` and ``<base>.npz``."""
+
+    def __init__(self, base: Path):
+        self.csv_part = base.parent / (base.name + ".csv.part")
+        self.npz_part = base.parent / (base.name + ".npz.part")
+        self.csv_path = base.parent / (base.name + ".csv")
+        self.npz_path = base.parent / (base.name + ".npz")
+        self._csv = self.csv_part.open("wb")
+        self._npy = self.npz_part.open("wb")
+        # per chunk written: ticks, obstacles, CSV bytes, and (name, dtype, shape) of each array
+        self._chunks: List[Tuple[int, int, int, List[Tuple[str, np.dtype, tuple]]]] = []
+        self._names: Optional[List[str]] = None  # CSV columns before the obstacles
+        self._queue: "queue.Queue[Optional[Recorder]]" = queue.Queue()
+        self.error: Optional[BaseException] = None
+        self._thread = threading.Thread(target=self._run, name="continuum-series", daemon=True)
+        self._thread.start()
+
+    @property
+    def ticks(self) -> int:
+        return sum(c[0] for c in self._chunks)
+
+    @property
+    def size(self) -> int:
+        """Bytes of the streamed files so far."""
+        return sum(p.stat().st_size for p in (self.csv_part, self.npz_part) if p.exists())
+
+    def put(self, chunk: Recorder) -> None:
+        """Queue a chunk of ticks for writing (the loop thread; never blocks)."""
+        self._queue.put(chunk)
+
+    def _run(self) -> None:
+        while True:
+            chunk = self._queue.get()
+            if chunk is None:
+                return
+            if self.error is None:
+                try:
+                    self._write(chunk)
+                except Exception as exc:  # reported by finish()
+                    log.exception("writing the recorded time series failed")
+                    self.error = exc
+
+    def _write(self, chunk: Recorder) -> None:
+        names, rows = chunk.csv_rows()
+        m = chunk.n_obstacles()
+        if self._names is None:
+            self._names = names[:len(names) - len(_OBSTACLE_FIELDS) * m]
+        text = io.StringIO()
+        csv.writer(text, lineterminator="\n").writerows(rows)
+        data = text.getvalue().encode("utf-8")
+        self._csv.write(data)
+        layout = []
+        for name, a in chunk.arrays().items():
+            a = np.ascontiguousarray(a)
+            self._npy.write(a.tobytes())
+            layout.append((name, a.dtype, a.shape))
+        self._csv.flush()
+        self._npy.flush()
+        self._chunks.append((len(chunk), m, len(data), layout))
+
+    def finish(self) -> List[Path]:
+        """Write the last chunks, join the streamed files into the .csv and
+        the .npz and delete the parts; returns the two paths (none if no tick
+        was recorded). Raises the first error met while writing."""
+        self._queue.put(None)
+        self._thread.join()
+        self._csv.close()
+        self._npy.close()
+        try:
+            if self.error is not None:
+                raise self.error
+            if not self._chunks:
+                return []
+            self._join_csv()
+            self._join_npz()
+            return [self.csv_path, self.npz_path]
+        finally:
+            self.csv_part.unlink(missing_ok=True)
+            self.npz_part.unlink(missing_ok=True)
+
+    def _join_csv(self) -> None:
+        """The header for the most obstacles seen, then each chunk's rows:
+        copied as they are, or padded with absent obstacles."""
+        m = max(c[1] for c in self._chunks)
+        header = list(self._names) + [f"obstacle_{j + 1}_{f}" for j in range(m) for f in _OBSTACLE_FIELDS]
+        with self.csv_part.open("rb") as src, self.csv_path.open("wb") as dst:
+            dst.write((",".join(header) + "\n").encode("utf-8"))
+            for _, k, size, _ in self._chunks:
+                data = src.read(size)
+                if k < m:
+                    text = io.StringIO()
+                    csv.writer(text, lineterminator="\n").writerows(
+                        row + list(_ABSENT) * (m - k) for row in csv.reader(io.StringIO(data.decode("utf-8"))))
+                    data = text.getvalue().encode("utf-8")
+                dst.write(data)
+
+    def _join_npz(self) -> None:
+        m = max(c[1] for c in self._chunks)
+        parts: Dict[str, list] = {name: [] for name, _, _ in self._chunks[0][3]}
+        with self.npz_part.open("rb") as src:
+            for _, k, _, layout in self._chunks:
+                for name, dtype, shape in layout:
+                    size = dtype.itemsize * int(np.prod(shape))
+                    a = np.frombuffer(src.read(size), dtype=dtype).reshape(shape)
+                    if name in _OBSTACLE_ARRAYS and k < m:
+                        width = [(0, 0)] * a.ndim
+                        width[1] = (0, m - k)
+                        a = np.pad(a, width)
+                    parts[name].append(a)
+        np.savez(self.npz_path, **{name: np.concatenate(chunks) for name, chunks in parts.items()})
+
+
 class Recording:
     """One recording to ``<base>.*`` of the scene of ``server`` and of the
     ticks given to :meth:`tick`, ``max_s`` s of them at most."""
@@ -90,14 +213,8 @@ class Recording:
         self.ticks = 0
         self._elapsed = 0.0
         self._part_elapsed = 0.0
-        self.n_obstacles = 0
-        """The most obstacles present in any recorded tick (the CSV's obstacle columns)."""
         self._chunk = Recorder()
-        self.rows_path = self.base.parent / (self.base.name + ".csv.part")
-        self._rows = self.rows_path.open("w", newline="")
-        self._writer = csv.writer(self._rows)
-        self._n_fixed: Optional[int] = None  # fields of a row before the obstacles
-        self._names: Optional[List[str]] = None
+        self.series = SeriesWriter(self.base)
         self._part = 1
         self._scene: Optional[viser.infra.StateSerializer] = server.get_scene_serializer()
         self._saved: List[Path] = []
@@ -115,13 +232,10 @@ class Recording:
 
     @property
     def size(self) -> int:
-        """Bytes written so far: the streamed rows and the finished scene parts."""
+        """Bytes written so far: the streamed time series and the finished scene parts."""
         with self._lock:
             saved = self._saved_bytes
-        try:
-            return saved + self.rows_path.stat().st_size
-        except OSError:
-            return saved
+        return saved + self.series.size
 
     @property
     def full(self) -> bool:
@@ -151,18 +265,10 @@ class Recording:
             self._next_part()
 
     def _write_chunk(self) -> None:
-        """Append the buffered ticks' CSV rows to the rows file."""
-        if not len(self._chunk):
-            return
-        chunk, self._chunk = self._chunk, Recorder()
-        names, rows = chunk.csv_rows()
-        m = chunk.n_obstacles()
-        if self._names is None:
-            self._n_fixed = len(names) - len(_OBSTACLE_FIELDS) * m
-            self._names = names[:self._n_fixed]
-        self.n_obstacles = max(self.n_obstacles, m)
-        self._writer.writerows(rows)
-        self._rows.flush()
+        """Hand the buffered ticks to the series writer."""
+        if len(self._chunk):
+            chunk, self._chunk = self._chunk, Recorder()
+            self.series.put(chunk)
 
     def _part_base(self, k: int) -> Path:
         return self.base if k == 1 else self.base.parent / f"{self.base.name}.part{k}"
@@ -204,42 +310,23 @@ class Recording:
             raise RuntimeError("the recording is already saved")
         self._closed = True
         self._write_chunk()
-        self._rows.close()
-        if self._scene is not None:
-            scene, self._scene = self._scene, None
-            self._save_part(scene, self._part_base(self._part))
+        errors: List[BaseException] = []
+        if self._scene is not None:  # compressed while the time series is joined
+            self._next_part()
+        try:
+            series = self.series.finish()
+        except Exception as exc:
+            log.exception("saving the recorded time series failed")
+            errors.append(exc)
+            series = []
         for saver in self._part_savers:
             saver.join()
         paths = sorted(self._saved, key=lambda p: (self._part_number(p), p.suffix != ".viser"))
-        if self.ticks:
-            csv_path = self.base.parent / (self.base.name + ".csv")
-            self._finish_csv(csv_path)
-            npz_path = self.base.parent / (self.base.name + ".npz")
-            self._write_npz(csv_path, npz_path)
-            paths += [csv_path, npz_path]
-        self.rows_path.unlink(missing_ok=True)
-        if self._errors:
-            raise self._errors[0]
-        return paths
+        errors += self._errors
+        if errors:
+            raise errors[0]
+        return paths + series
 
     def _part_number(self, path: Path) -> int:
         stem = path.name[len(self.base.name):]
         return int(stem.split(".")[1][4:]) if stem.startswith(".part") else 1
-
-    def _finish_csv(self, path: Path) -> None:
-        """The header for :attr:`n_obstacles` obstacles, then every streamed row
-        padded with absent obstacles to that many."""
-        m = self.n_obstacles
-        header = list(self._names) + [f"obstacle_{j + 1}_{f}" for j in range(m) for f in _OBSTACLE_FIELDS]
-        with self.rows_path.open(newline="") as src, path.open("w", newline="") as dst:
-            writer = csv.writer(dst)
-            writer.writerow(header)
-            for row in csv.reader(src):
-                missing = m - (len(row) - self._n_fixed) // len(_OBSTACLE_FIELDS)
-                writer.writerow(row + list(_ABSENT) * missing if missing else row)
-
-    @staticmethod
-    def _write_npz(csv_path: Path, npz_path: Path) -> None:
-        import numpy as np
-
-        np.savez_compressed(npz_path, **read_csv(csv_path))
