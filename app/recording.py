@@ -46,7 +46,7 @@ log = logging.getLogger("continuum.app")
 #: The longest recording (s of simulated time) unless ``--max-record-s`` says otherwise.
 DEFAULT_MAX_RECORD_S = 600.0
 #: Seconds of scene per .viser/.html part.
-SCENE_PART_S = 15.0
+SCENE_PART_S = 10.0
 #: Ticks kept in memory before they are handed to the writer thread.
 CHUNK_TICKS = 80
 
