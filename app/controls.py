@@ -24,8 +24,9 @@ log = logging.getLogger("continuum.app")
 
 #: Commands waiting for the loop at most; more (a burst of clicks) are dropped and logged.
 MAX_QUEUED_COMMANDS = 64
-#: Commands one loop iteration applies at most; the rest wait for the next ticks.
-COMMANDS_PER_TICK = 4
+#: Commands one loop iteration applies at most; the rest wait for the next ticks
+#: (an added obstacle alone creates three scene nodes: several ms).
+COMMANDS_PER_TICK = 1
 
 #: Table I of the paper: the "paper values" button restores these.
 PAPER_VALUES = {"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065}

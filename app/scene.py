@@ -221,11 +221,21 @@ class SceneView:
             if node is None:
                 continue
             if f"obstacle/{uid}" not in dragging:
-                node["gizmo"].position = tuple(float(x) for x in p)
-            node["sphere"].radius = float(r)
-            node["sphere"].color = OBSTACLE_HIT if h else OBSTACLE
-            node["shell"].visible = settings.show_shells
-            node["shell"].scale = float(settings.rho0)
+                self._assign(node, "gizmo", "position", tuple(float(x) for x in p))
+            self._assign(node, "sphere", "radius", float(r))
+            self._assign(node, "sphere", "color", OBSTACLE_HIT if h else OBSTACLE)
+            self._assign(node, "shell", "visible", bool(settings.show_shells))
+            self._assign(node, "shell", "scale", float(settings.rho0))
+
+    @staticmethod
+    def _assign(node: dict, part: str, prop: str, value) -> None:
+        """Set ``node[part].prop = value`` unless that is what was set last:
+        a viser property assignment costs about as much as a message, and 64
+        obstacles have five each per tick, most of them unchanged."""
+        shown = node.setdefault("shown", {})
+        if shown.get((part, prop)) != value:
+            setattr(node[part], prop, value)
+            shown[(part, prop)] = value
 
     def reset_trail(self) -> None:
         self._trail.clear()

@@ -82,10 +82,14 @@ def first_clear_position(candidates, radius, q, body_radius, d, centers, radii, 
     if len(candidates) == 0:
         return None
     body, _ = clearances(q, candidates, np.full(len(candidates), float(radius)), body_radius, d)
-    for i in np.flatnonzero(body >= body_gap):
-        if np.all(sphere_gaps(candidates[i], radius, centers, radii) >= sphere_gap):
-            return int(i)
-    return None
+    ok = body >= body_gap
+    centers = np.asarray(centers, dtype=float).reshape(-1, 3)
+    if len(centers):
+        radii = np.asarray(radii, dtype=float).reshape(-1)
+        gaps = np.linalg.norm(candidates[:, None, :] - centers[None, :, :], axis=2) - float(radius) - radii
+        ok &= np.all(gaps >= sphere_gap, axis=1)
+    free = np.flatnonzero(ok)
+    return int(free[0]) if len(free) else None
 
 
 def ring_points(distances, heights, per_ring: int):

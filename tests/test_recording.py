@@ -260,9 +260,9 @@ def test_controls_hand_out_commands_in_order_a_few_per_take():
     c = Controls(settings_from_scenario(load_scenario("zero-input")))
     for k in range(10):
         assert c.command("reset", seed=k)
-    seen = list(itertools.chain.from_iterable(
-        [cmd.args["seed"] for cmd in c.take().commands] for _ in range(4)))
-    assert seen == list(range(10))
+    takes = [c.take().commands for _ in range(10 // COMMANDS_PER_TICK + 1)]
+    assert all(len(t) <= COMMANDS_PER_TICK for t in takes)
+    assert [cmd.args["seed"] for cmd in itertools.chain.from_iterable(takes)] == list(range(10))
     assert c.take().commands == ()
 
 
