@@ -17,7 +17,7 @@ import numpy as np
 
 from . import kinematics
 
-__all__ = ["closest_points", "clearances", "sphere_gaps", "first_clear_position", "ring_points", "DEFAULT_SAMPLES"]
+__all__ = ["closest_points", "clearances", "first_clear_position", "ring_points", "DEFAULT_SAMPLES"]
 
 #: Samples along the backbone for the coarse search (spacing ell/32).
 DEFAULT_SAMPLES = 33
@@ -62,15 +62,6 @@ def clearances(q, centers, obstacle_radii, body_radius, d=0.0134, samples: int =
     xi_star, _, dist = closest_points(q, centers, d, samples)
     radii = np.asarray(obstacle_radii, dtype=float).reshape(-1)
     return dist - float(body_radius) - radii, xi_star
-
-
-def sphere_gaps(center, radius, centers, radii):
-    """Surface-to-surface gaps (M,) between one sphere (``center`` (3,),
-    ``radius``) and M spheres (``centers`` (M, 3), ``radii`` (M,)): the centre
-    distance minus both radii, negative when they intersect."""
-    centers = np.asarray(centers, dtype=float).reshape(-1, 3)
-    radii = np.asarray(radii, dtype=float).reshape(-1)
-    return np.linalg.norm(centers - np.asarray(center, dtype=float), axis=1) - float(radius) - radii
 
 
 def first_clear_position(candidates, radius, q, body_radius, d, centers, radii, body_gap, sphere_gap):
