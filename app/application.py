@@ -3,13 +3,16 @@
 Threads:
 
 - the **loop thread** (:class:`~app.loop.LoopThread`) owns the simulation and
-  the scene: each period it takes one snapshot of the controls, applies it,
-  steps the simulation and sends the tick's scene updates in one
-  ``server.atomic()``;
+  the scene: each period (:meth:`App.iterate`) it takes one snapshot of the
+  controls, applies it (each queued command by its own handler, see
+  ``App._handlers``), steps the simulation and sends the tick's scene updates
+  in one ``server.atomic()``;
 - viser's **callback pool** runs the GUI and gizmo callbacks: they call the
-  action methods below, which only write the snapshot (:class:`~app.controls.Controls`);
+  action methods below (the :class:`~app.actions.Actions` protocol), which
+  only write the snapshot (:class:`~app.controls.Controls`);
 - a short-lived **screenshot thread** per Screenshot click (at most
-  ``MAX_SCREENSHOTS``, one per browser) waits for that browser's render;
+  ``MAX_SCREENSHOTS``, one per browser) waits for that browser's render
+  (:mod:`app.screenshots`);
 - a short-lived **saver thread** per finished recording (and per finished
   scene part of one, see :mod:`app.recording`) compresses and writes the
   files, so that the loop never waits on it.
@@ -18,8 +21,6 @@ Threads:
 from __future__ import annotations
 
 import dataclasses
-import datetime as _dt
-import io
 import logging
 import secrets
 import threading
@@ -27,23 +28,24 @@ import time
 import traceback
 from collections import deque
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Sequence, Union
+from typing import Callable, Dict, List, Mapping, Optional, Union
 
 import numpy as np
 import viser
 
-from continuum import geometry, viz
+from continuum import geometry
 from continuum.params import ObstacleSpec, Scenario
 from continuum.scenarios import builtin_names, load_scenario
 from continuum.simulation import Simulation
 from continuum.validation import MAX_OBSTACLES  # the Add button refuses more
 
+from . import readouts, screenshots
 from .controls import PAPER_VALUES, Controls, Settings, settings_from_scenario
 from .gui import Gui, build_gui
 from .loop import LoopThread
 from .recording import DEFAULT_MAX_RECORD_S, Recording, check_max_record_s
 from .scene import SceneView
-from .security import ConnectionGuard, RenderSlots, guarded_viser_server, request_render
+from .security import ConnectionGuard, RenderSlots, guarded_viser_server
 
 __all__ = ["App"]
 
@@ -57,8 +59,12 @@ SCREENSHOT_TIMEOUT = 30.0  # s a browser has to return its render
 NEW_OBSTACLE = ObstacleSpec(radius=0.005, position=(0.045, -0.035, 0.06), velocity=(0.0, 0.0, 0.0))
 #: Where the Add button puts a new obstacle: the first of these (m) that keeps
 #: NEW_OBSTACLE_BODY_GAP from the arm and NEW_OBSTACLE_GAP from every obstacle.
-NEW_OBSTACLE_SPOTS = np.vstack([np.asarray(NEW_OBSTACLE.position, dtype=float).reshape(1, 3),
-                                geometry.ring_points((0.06, 0.08, 0.10, 0.12), (0.06, 0.03, 0.09, 0.12), 12)])
+NEW_OBSTACLE_SPOTS = np.vstack(
+    [
+        np.asarray(NEW_OBSTACLE.position, dtype=float).reshape(1, 3),
+        geometry.ring_points((0.06, 0.08, 0.10, 0.12), (0.06, 0.03, 0.09, 0.12), 12),
+    ]
+)
 NEW_OBSTACLE_BODY_GAP = 0.02  # m, surface to surface
 NEW_OBSTACLE_GAP = 0.005  # m, surface to surface
 
@@ -84,31 +90,33 @@ def _scenario_menu(scenario: Scenario, files: Mapping[str, Path]):
     return sources, current
 
 
-def _stamp() -> str:
-    return _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
-
-
-def _duration(seconds: float) -> str:
-    """``42.0 s`` or ``10 min 0 s``."""
-    if seconds < 60:
-        return f"{seconds:.1f} s"
-    minutes, rest = divmod(int(round(seconds)), 60)
-    return f"{minutes} min {rest} s"
-
-
 class App:
     """The browser app around one :class:`~continuum.simulation.Simulation`.
 
     ``App(scenario).start()`` serves it; :meth:`stop` ends it. The action
     methods (``set_param``, ``paper_values``, ``step_once``, ``reset``,
-    ``load_scenario``, obstacle and target moves, recording) are what the GUI
-    callbacks call; tests call them too.
+    ``load_scenario``, obstacle and target moves, recording: the
+    :class:`~app.actions.Actions` protocol) are what the GUI callbacks call;
+    tests call them too. An App that was never started serves the page but
+    does not tick: a test then runs the loop's periods itself, one
+    :meth:`iterate` call each.
     """
 
-    def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 8080,
-                 output_dir="continuum-output", seed: Optional[int] = None, paused: bool = False,
-                 verbose: bool = False, token: Optional[str] = None, require_token: Optional[bool] = None,
-                 scenario_files: Optional[Mapping[str, Path]] = None, max_record_s: float = DEFAULT_MAX_RECORD_S):
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        output_dir="continuum-output",
+        seed: Optional[int] = None,
+        paused: bool = False,
+        verbose: bool = False,
+        token: Optional[str] = None,
+        require_token: Optional[bool] = None,
+        scenario_files: Optional[Mapping[str, Path]] = None,
+        max_record_s: float = DEFAULT_MAX_RECORD_S,
+    ):
         """``token`` / ``require_token``: see :class:`~app.security.ConnectionGuard`
         (a token is required, and made up if not given, when ``host`` is not loopback).
         ``scenario_files``: menu name -> scenario file named on the command line.
@@ -123,13 +131,25 @@ class App:
         self._applied: Settings = self.controls.settings
         self.guard = ConnectionGuard(host, token=token, require_token=require_token)
         self.server = guarded_viser_server(self.guard, host=host, port=port, label="continuum-app", verbose=verbose)
-        self.scene = SceneView(self.server, self.controls, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
-        self.gui: Gui = build_gui(self.server, self, tuple(self.scenario_sources), menu_name)
+        self.scene = SceneView(self.server, self, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
+        self.gui: Gui = build_gui(self.server, self, self.controls.settings, tuple(self.scenario_sources), menu_name)
         self._next_uid = 0
         self.obstacle_uids: List[int] = []
         self._rebuild_world()
 
-        self.loop = LoopThread(self.dt, self._iteration, on_error=self._loop_error)
+        self._handlers: Dict[str, Callable[[dict], bool]] = {
+            "step": self._do_step,
+            "reset": self._do_reset,
+            "load_scenario": self._do_load_scenario,
+            "add_obstacle": self._do_add_obstacle,
+            "remove_obstacle": self._do_remove_obstacle,
+            "obstacle_motion": self._do_obstacle_motion,
+            "record_start": self._do_record_start,
+            "record_stop": self._do_record_stop,
+        }
+        """Command name (:class:`~app.controls.Command`) -> its handler:
+        handler(args) applies it and says whether to advance one tick now."""
+        self.loop = LoopThread(self.dt, self.iterate, on_error=self._loop_error)
         self.last_tick = None
         self.ticks = 0
         self.collision_ticks = 0
@@ -164,7 +184,7 @@ class App:
         url = f"http://[{host}]:{self.port}" if ":" in host else f"http://{host}:{self.port}"
         return url if self.guard.token is None else f"{url}/?token={self.guard.token}"
 
-    def start(self) -> "App":
+    def start(self) -> App:
         self.loop.start()
         return self
 
@@ -249,6 +269,14 @@ class App:
         """Send the tip to ``position`` (m), as a drag of the target gizmo does."""
         self.controls.drag_target(position, "update")
 
+    def drag_obstacle(self, uid: int, position, phase: str) -> None:
+        """A drag of obstacle ``uid``'s gizmo: held while a browser drags it."""
+        self.controls.drag_obstacle(uid, position, phase)
+
+    def drag_target(self, position, phase: str) -> None:
+        """A drag of the target gizmo."""
+        self.controls.drag_target(position, phase)
+
     def obstacle_position(self, uid: int):
         """Where obstacle ``uid`` was drawn last (None if unknown)."""
         node = self.scene.obstacles.get(uid)
@@ -267,62 +295,20 @@ class App:
     # ---- screenshots (their own short-lived threads, never the loop thread) --------------
     def screenshot(self, client: viser.ClientHandle, timeout: float = SCREENSHOT_TIMEOUT) -> Path:
         """Render ``client``'s view, save it as a PNG under --output-dir and offer
-        it to that browser (blocks up to ``timeout`` s). Raises TimeoutError /
-        RuntimeError if the browser does not deliver (closed, hung), ValueError
-        if its reply is refused (not a PNG, larger than asked, over 20 MB) before
-        it is decoded."""
+        it to that browser (blocks up to ``timeout`` s; see
+        :func:`app.screenshots.save_render` for what it raises)."""
         if threading.current_thread() is self.loop:
             raise RuntimeError("screenshot() must not run on the loop thread")
-        import imageio.v3 as iio
+        return screenshots.save_render(client, self.output_dir, timeout)
 
-        height = int(client.camera.image_height) or 720
-        width = int(client.camera.image_width) or 1280
-        # One request with a generous timeout: a software-rendered browser takes
-        # 1-3 s (much longer on a loaded machine), and re-asking would only
-        # queue more renders in it.
-        png = request_render(client, height, width, fmt="png", timeout=timeout)
-        image = iio.imread(io.BytesIO(png), extension=".png")
-        buf = io.BytesIO()
-        iio.imwrite(buf, viz.flatten_alpha(image), extension=".png")
-        data = buf.getvalue()
-        self.output_dir.mkdir(parents=True, exist_ok=True)
-        path = self.output_dir / f"screenshot-{_stamp()}.png"
-        path.write_bytes(data)
-        try:
-            client.send_file_download(path.name, data)
-        except Exception:  # the browser left after rendering: the file is saved anyway
-            log.warning("could not offer %s to client %s", path.name, client.client_id)
-        return path
-
-    def screenshot_for(self, client: viser.ClientHandle,
-                       timeout: float = SCREENSHOT_TIMEOUT) -> Optional[threading.Thread]:
+    def screenshot_for(
+        self, client: viser.ClientHandle, timeout: float = SCREENSHOT_TIMEOUT
+    ) -> Optional[threading.Thread]:
         """The Screenshot button: starts :meth:`screenshot` on its own thread and
         returns that thread at once (so viser's callback pool is not held while
         the browser renders); None when refused: this browser already has one in
         progress, or MAX_SCREENSHOTS are. Failures are reported in the status."""
-        if not self._shots.acquire(client.client_id):
-            self._status(f"screenshot refused: one per browser and {MAX_SCREENSHOTS} in all at a time")
-            return None
-
-        def run() -> None:
-            t0 = time.monotonic()
-            try:
-                path = self.screenshot(client, timeout)
-            except Exception as exc:
-                log.warning("screenshot for client %s failed: %s", client.client_id, exc)
-                self._status(f"screenshot failed: {exc}")
-                return
-            finally:
-                self._shots.release(client.client_id)
-            self._status(f"screenshot saved: `{path}` ({time.monotonic() - t0:.1f} s)")
-
-        thread = threading.Thread(target=run, name=f"continuum-screenshot-{client.client_id}", daemon=True)
-        try:
-            thread.start()
-        except RuntimeError:  # no thread to be had: give the slot back
-            self._shots.release(client.client_id)
-            raise
-        return thread
+        return screenshots.start(self._shots, client, lambda: self.screenshot(client, timeout), self._status)
 
     # ---- the loop thread --------------------------------------------------------------
     def _status(self, line: str) -> None:
@@ -348,9 +334,11 @@ class App:
         self.controls.update(paused=True)
         self._applied = dataclasses.replace(self._applied, paused=True)
         try:
-            self.gui.show_error(f"**{where} failed at t = {k * self.dt:.3f} s** (paused):\n\n"
-                                f"`{self.error}`\n\nChange what caused it and un-pause to go on.")
-            self.gui.pause.value = True
+            self.gui.show_error(
+                f"**{where} failed at t = {k * self.dt:.3f} s** (paused):\n\n"
+                f"`{self.error}`\n\nChange what caused it and un-pause to go on."
+            )
+            self.gui.show_paused(True)
         except Exception:
             log.exception("could not show the error in the GUI")
 
@@ -361,15 +349,14 @@ class App:
     def _rebuild_world(self) -> None:
         """After a reset or a new scenario: fresh obstacle gizmos and target."""
         sim = self.sim
-        self.obstacle_uids = [self._new_uid() for _ in sim.obstacles]
-        info = sim.obstacle_info()
-        self.scene.set_obstacles(self.obstacle_uids, [p for p, _, _ in info], [r for _, r, _ in info])
+        self.obstacle_uids = [self._new_uid() for _ in sim.obstacle_info()]
         target, _ = sim.current_target()
         has_target = sim.scenario.target is not None and (
-            sim.scenario.target.position is not None or sim.scenario.target.circle is not None)
+            sim.scenario.target.position is not None or sim.scenario.target.circle is not None
+        )
         self.scene.set_target(target, visible=has_target)
         self.scene.reset_trail()
-        self.gui.sync_obstacles(self.obstacle_uids, self.obstacle_uids[0] if self.obstacle_uids else None)
+        self._show_obstacles(self.obstacle_uids[0] if self.obstacle_uids else None)
 
     def _apply_settings(self, s: Settings) -> None:
         """Apply what changed since the last tick. A change the simulation
@@ -377,9 +364,12 @@ class App:
         that it is not tried again every tick (and a NaN, which differs from
         itself, is never a change)."""
         a, sim = self._applied, self.sim
-        groups = ((("Q", "R"), "filter", sim.set_estimator), (("c", "eta", "rho0"), "field", sim.set_field),
-                  (("planner",), "planner", lambda planner: sim.set_planner(planner)),
-                  (("sigma", "dropout"), "sensor", sim.set_sensor))
+        groups = (
+            (("Q", "R"), "filter", sim.set_estimator),
+            (("c", "eta", "rho0"), "field", sim.set_field),
+            (("planner",), "planner", lambda planner: sim.set_planner(planner)),
+            (("sigma", "dropout"), "sensor", sim.set_sensor),
+        )
         refused: Dict[str, object] = {}
         for keys, where, setter in groups:
             changes = {k: getattr(s, k) for k in keys if not _same(getattr(s, k), getattr(a, k))}
@@ -405,7 +395,7 @@ class App:
             if key in self.gui.sliders:
                 self.gui.sliders[key].set(value)
             elif key == "planner":
-                self.gui.planner.value = value
+                self.gui.show_planner(str(value))
 
     def _index(self, uid: int) -> Optional[int]:
         try:
@@ -414,69 +404,98 @@ class App:
             return None
 
     def _run_command(self, cmd) -> bool:
-        """Apply one command; True if the simulation should advance one tick now."""
-        sim, args = self.sim, cmd.args
-        if cmd.name == "step":
-            if not self._applied.paused:
-                self.controls.update(paused=True)
-                self._applied = dataclasses.replace(self._applied, paused=True)
-                self.gui.pause.value = True
-            return True
-        if cmd.name == "reset":
-            seed = args.get("seed")
-            sim.reset(seed=secrets.randbits(31) if seed is None else seed)
-            self._after_restart()
-            self._status(f"reset: new random initial estimate (seed {sim.seed})")
-        elif cmd.name == "load_scenario":
-            scenario = args["name"] if isinstance(args["name"], Scenario) else load_scenario(args["name"])
-            sim.reset(scenario=scenario)
-            self.scenario_name = scenario.name
-            if scenario.dt != self.dt:
-                self.dt = float(scenario.dt)
-                self.loop.set_period(self.dt)
-                self._history = deque(maxlen=int(round(PLOT_WINDOW / self.dt)) + 1)
-            keep = self.controls.settings
-            s = settings_from_scenario(scenario, paused=keep.paused, show_tendons=keep.show_tendons,
-                                       show_arrows=keep.show_arrows, show_shells=keep.show_shells)
-            self.controls.replace_settings(s)
-            self._applied = s
-            self.gui.sync_settings(s)
-            self._after_restart()
-            self._status(f"loaded scenario **{scenario.name}**")
-        elif cmd.name == "add_obstacle":
-            if len(sim.obstacles) >= MAX_OBSTACLES:
-                raise ValueError(f"at most {MAX_OBSTACLES} obstacles; remove one first")
-            spec = args.get("spec") or self._new_obstacle_spec()
-            i = sim.add_obstacle(spec)
-            uid = self._new_uid()
-            self.obstacle_uids.append(uid)
-            info = sim.obstacle_info()
-            self.scene.set_obstacles(self.obstacle_uids, [p for p, _, _ in info], [r for _, r, _ in info])
-            self.gui.sync_obstacles(self.obstacle_uids, uid)
-            self._status(f"added obstacle {uid} at {tuple(round(1000 * x) for x in info[i][0])} mm")
-        elif cmd.name == "remove_obstacle":
-            i = self._index(args["uid"])
-            if i is not None:
-                sim.remove_obstacle(i)
-                del self.obstacle_uids[i]
-                info = sim.obstacle_info()
-                self.scene.set_obstacles(self.obstacle_uids, [p for p, _, _ in info], [r for _, r, _ in info])
-                self.gui.sync_obstacles(self.obstacle_uids, self.obstacle_uids[0] if self.obstacle_uids else None)
-        elif cmd.name == "obstacle_motion":
-            i = self._index(args["uid"])
-            if i is not None:
-                sim.set_obstacle_motion(i, args["motion"], args.get("velocity"))
-        elif cmd.name == "record_start":
-            if self._recording is None:
-                self.output_dir.mkdir(parents=True, exist_ok=True)
-                self._recording = Recording(self.server, self.output_dir / f"session-{_stamp()}", self.max_record_s)
-                self.gui.show_recording(True)
-                self._status(f"recording to `{self._recording.base}.*` (at most {_duration(self.max_record_s)})")
-        elif cmd.name == "record_stop":
-            self._finish_recording("")
-        else:
+        """Apply one command by its handler; True if the simulation should
+        advance one tick now. ValueError for a command without one."""
+        handler = self._handlers.get(cmd.name)
+        if handler is None:
             raise ValueError(f"unknown command {cmd.name!r}")
+        return handler(cmd.args)
+
+    def _do_step(self, args: dict) -> bool:
+        """Single step: pause (if running) and advance one tick."""
+        if not self._applied.paused:
+            self.controls.update(paused=True)
+            self._applied = dataclasses.replace(self._applied, paused=True)
+            self.gui.show_paused(True)
+        return True
+
+    def _do_reset(self, args: dict) -> bool:
+        seed = args.get("seed")
+        self.sim.reset(seed=secrets.randbits(31) if seed is None else seed)
+        self._after_restart()
+        self._status(f"reset: new random initial estimate (seed {self.sim.seed})")
         return False
+
+    def _do_load_scenario(self, args: dict) -> bool:
+        """Restart with a scenario; its settings replace the GUI's (the view ones and Pause stay)."""
+        scenario = args["name"] if isinstance(args["name"], Scenario) else load_scenario(args["name"])
+        self.sim.reset(scenario=scenario)
+        self.scenario_name = scenario.name
+        if scenario.dt != self.dt:
+            self.dt = float(scenario.dt)
+            self.loop.set_period(self.dt)
+            self._history = deque(maxlen=int(round(PLOT_WINDOW / self.dt)) + 1)
+        keep = self.controls.settings
+        s = settings_from_scenario(
+            scenario,
+            paused=keep.paused,
+            show_tendons=keep.show_tendons,
+            show_arrows=keep.show_arrows,
+            show_shells=keep.show_shells,
+        )
+        self.controls.replace_settings(s)
+        self._applied = s
+        self.gui.sync_settings(s)
+        self._after_restart()
+        self._status(f"loaded scenario **{scenario.name}**")
+        return False
+
+    def _do_add_obstacle(self, args: dict) -> bool:
+        if len(self.sim.obstacle_info()) >= MAX_OBSTACLES:
+            raise ValueError(f"at most {MAX_OBSTACLES} obstacles; remove one first")
+        i = self.sim.add_obstacle(args.get("spec") or self._new_obstacle_spec())
+        uid = self._new_uid()
+        self.obstacle_uids.append(uid)
+        position = self._show_obstacles(uid)[i][0]
+        self._status(f"added obstacle {uid} at {tuple(round(1000 * x) for x in position)} mm")
+        return False
+
+    def _do_remove_obstacle(self, args: dict) -> bool:
+        i = self._index(args["uid"])
+        if i is not None:
+            self.sim.remove_obstacle(i)
+            del self.obstacle_uids[i]
+            self._show_obstacles(self.obstacle_uids[0] if self.obstacle_uids else None)
+        return False
+
+    def _do_obstacle_motion(self, args: dict) -> bool:
+        i = self._index(args["uid"])
+        if i is not None:
+            self.sim.set_obstacle_motion(i, args["motion"], args.get("velocity"))
+        return False
+
+    def _do_record_start(self, args: dict) -> bool:
+        if self._recording is None:
+            self.output_dir.mkdir(parents=True, exist_ok=True)
+            self._recording = Recording(
+                self.server, self.output_dir / f"session-{screenshots.stamp()}", self.max_record_s
+            )
+            self.gui.show_recording(True)
+            cap = readouts.duration(self.max_record_s)
+            self._status(f"recording to `{self._recording.base}.*` (at most {cap})")
+        return False
+
+    def _do_record_stop(self, args: dict) -> bool:
+        self._finish_recording("")
+        return False
+
+    def _show_obstacles(self, selected: Optional[int]):
+        """Make the scene's gizmos and the Obstacles menu match the simulation
+        (``selected``: the uid to select); returns its obstacle_info()."""
+        info = self.sim.obstacle_info()
+        self.scene.set_obstacles(self.obstacle_uids, [p for p, _, _ in info], [r for _, r, _ in info])
+        self.gui.sync_obstacles(self.obstacle_uids, selected)
+        return info
 
     def _after_restart(self) -> None:
         self._rebuild_world()
@@ -492,8 +511,16 @@ class App:
         robot = sim.scenario.robot
         info = sim.obstacle_info()
         i = geometry.first_clear_position(
-            NEW_OBSTACLE_SPOTS, NEW_OBSTACLE.radius, sim.q_true, robot.radius, robot.d,
-            [p for p, _, _ in info], [r for _, r, _ in info], NEW_OBSTACLE_BODY_GAP, NEW_OBSTACLE_GAP)
+            NEW_OBSTACLE_SPOTS,
+            NEW_OBSTACLE.radius,
+            sim.q_true,
+            robot.radius,
+            robot.d,
+            [p for p, _, _ in info],
+            [r for _, r, _ in info],
+            NEW_OBSTACLE_BODY_GAP,
+            NEW_OBSTACLE_GAP,
+        )
         if i is None:
             raise ValueError("no free spot for a new obstacle near the arm; move or remove one first")
         return dataclasses.replace(NEW_OBSTACLE, position=tuple(float(x) for x in NEW_OBSTACLE_SPOTS[i]))
@@ -523,16 +550,34 @@ class App:
             except ValueError:
                 pass
 
-    def _iteration(self) -> None:
-        """One period of the loop thread."""
+    def iterate(self) -> None:
+        """One period of the loop: apply the snapshot of the controls (settings,
+        commands, drags), step the simulation unless paused, refresh the
+        read-outs. Runs on the loop thread, or (an App never started) on the
+        caller's: tests call it directly and so know exactly what has run."""
         snap = self.controls.take()
         self._apply_settings(snap.settings)
+        advance = self._run_commands(snap.commands)
+        self._apply_drags(snap)
+        if advance or not self._applied.paused:
+            self._tick(snap)
+        now = time.monotonic()
+        if now - self._last_readout >= READOUT_PERIOD:
+            self._last_readout = now
+            self.gui.show_readouts(self._readout_text())
+
+    def _run_commands(self, commands) -> bool:
+        """Run each command, reporting the ones that fail; whether one asked for a tick."""
         advance = False
-        for cmd in snap.commands:
+        for cmd in commands:
             try:
                 advance = self._run_command(cmd) or advance
             except Exception as exc:
                 self._report(cmd.name.replace("_", " "), exc)
+        return advance
+
+    def _apply_drags(self, snap) -> None:
+        """Hand the dragged obstacle and target positions to the simulation."""
         for uid, pos in snap.obstacle_poses.items():
             i = self._index(uid)
             if i is not None:
@@ -546,80 +591,55 @@ class App:
             except ValueError as exc:
                 self._report("target", exc)
 
-        if advance or not self._applied.paused:
-            t0 = time.perf_counter()
-            try:
-                tick = self.sim.step()
-            except Exception as exc:
-                log.error("tick at t = %.3f s failed:\n%s", self.sim.t, traceback.format_exc())
-                self._pause_with_error("tick", exc)
-                tick = None
-            t1 = time.perf_counter()
-            if tick is not None:
-                self.step_times.append(t1 - t0)
-                self._show_tick(tick, snap)
-                self.scene_times.append(time.perf_counter() - t1)
-        now = time.monotonic()
-        if now - self._last_readout >= READOUT_PERIOD:
-            self._last_readout = now
-            self.gui.show_readouts(self._readout_text())
+    def _tick(self, snap) -> None:
+        """Step the simulation and show the tick; a failing step pauses with its error."""
+        t0 = time.perf_counter()
+        try:
+            tick = self.sim.step()
+        except Exception as exc:
+            log.error("tick at t = %.3f s failed:\n%s", self.sim.t, traceback.format_exc())
+            self._pause_with_error("tick", exc)
+            return
+        t1 = time.perf_counter()
+        self.step_times.append(t1 - t0)
+        self._show_tick(tick, snap)
+        self.scene_times.append(time.perf_counter() - t1)
 
     def _show_tick(self, tick, snap) -> None:
         self.last_tick = tick
         self.ticks += 1
         self.collision_ticks += bool(tick.collision)
-        self._history.append((tick.t, 1000.0 * viz.tip_error(tick),
-                              np.nan if tick.clearance_true is None else 1000.0 * tick.clearance_true,
-                              tuple(1000.0 * tick.q_true), tuple(1000.0 * tick.q_est)))
+        self._history.append(readouts.history_row(tick))
         with self.server.atomic():
             self.scene.update(tick, self.obstacle_uids, self.sim.scenario.field.psp, snap.settings, snap.dragging)
         rec = self._recording
         if rec is not None:
             rec.tick(tick, self.dt)
             if rec.full:
-                self._finish_recording(f"the recording reached its cap of {_duration(rec.max_s)}: ")
+                self._finish_recording(f"the recording reached its cap of {readouts.duration(rec.max_s)}: ")
         now = time.monotonic()
         if now - self._last_plot >= PLOT_PERIOD and len(self._history) >= 2:
             self._last_plot = now
-            h = list(self._history)[::4]
-            t = np.array([r[0] for r in h])
-            qt = np.array([r[3] for r in h]).T
-            qe = np.array([r[4] for r in h]).T
-            self.gui.show_plots(t, np.array([r[1] for r in h]), np.array([r[2] for r in h]), tuple(qt), tuple(qe))
+            self.gui.show_plots(*readouts.plot_series(self._history))
 
     def _readout_text(self) -> str:
-        rate, mean, worst, late = self.loop.stats()
-        step_ms = 1000.0 * (sum(self.step_times) / len(self.step_times)) if self.step_times else 0.0
-        scene_ms = 1000.0 * (sum(self.scene_times) / len(self.scene_times)) if self.scene_times else 0.0
-        lines = [f"**{self.scenario_name}** · planner `{self._applied.planner}` · "
-                 f"{'paused' if self._applied.paused else 'running'}",
-                 "",
-                 "| | |", "|---|---|",
-                 f"| loop | {rate:.1f} Hz (target {1 / self.dt:.0f}) |",
-                 f"| tick time | step {step_ms:.2f} ms, scene {scene_ms:.2f} ms, worst {1000 * worst:.1f} ms |",
-                 f"| late ticks | {late} |"]
-        tick = self.last_tick
-        if tick is not None:
-            nis = "–" if tick.windowed_nis is None else f"{tick.windowed_nis:.2f}"
-            clear = "–" if tick.clearance_true is None else f"{1000 * tick.clearance_true:.1f} mm"
-            lines += [
-                f"| t | {tick.t:.2f} s |",
-                f"| tip estimation error | {1000 * viz.tip_error(tick):.3f} mm (σ {1000 * tick.tip_sigma:.3f} mm) |",
-                f"| NIS (windowed) | {nis} {'· converged' if tick.converged else '· not converged'} |",
-                f"| clearance | {clear} |",
-                f"| collisions | {'**NOW** · ' if tick.collision else ''}{self.collision_ticks} ticks |",
-                f"| observability cond | {tick.observability_cond:.1f} |",
-                "| tendons true (mm) | " + ", ".join(f"{1000 * x:.2f}" for x in tick.q_true) + " |",
-                "| tendons est. (mm) | " + ", ".join(f"{1000 * x:.2f}" for x in tick.q_est) + " |",
-                "| speeds (mm/s) | " + ", ".join(f"{1000 * x:+.2f}" for x in tick.u)
-                + (" (saturated)" if tick.saturated else "") + " |",
-                f"| planner | {tick.plan.status} |",
-            ]
-            for uid, (position, _, motion) in zip(self.obstacle_uids, self.sim.obstacle_info()):
-                lines.append(f"| obstacle {uid} | {motion}, ("
-                             + ", ".join(f"{1000 * x:.0f}" for x in position) + ") mm |")
+        """The Read-outs folder's text (:func:`app.readouts.readout_markdown`)."""
+        rate, _, worst, late = self.loop.stats()
+        loop = readouts.LoopNumbers(
+            rate, 1 / self.dt, _mean_ms(self.step_times), _mean_ms(self.scene_times), 1000 * worst, late
+        )
+        head = readouts.header(self.scenario_name, self._applied.planner, self._applied.paused)
         rec = self._recording
-        if rec is not None:
-            lines.append(f"| recording | {_duration(rec.duration)} of at most {_duration(rec.max_s)}, "
-                         f"{rec.size / 1e6:.1f} MB written |")
-        return "\n".join(lines)
+        return readouts.readout_markdown(
+            head,
+            loop,
+            self.last_tick,
+            self.collision_ticks,
+            readouts.obstacle_rows(self.obstacle_uids, self.sim.obstacle_info()),
+            None if rec is None else readouts.RecordingNumbers(rec.duration, rec.max_s, rec.size),
+        )
+
+
+def _mean_ms(seconds) -> float:
+    """The mean of some durations in ms (0 for none)."""
+    return 1000.0 * sum(seconds) / len(seconds) if seconds else 0.0

@@ -17,8 +17,16 @@ from typing import Any, Dict, Optional, Tuple
 
 from continuum.params import PAPER_TABLE_I, Scenario
 
-__all__ = ["Settings", "Command", "Snapshot", "Controls", "PAPER_VALUES", "settings_from_scenario",
-           "MAX_QUEUED_COMMANDS", "COMMANDS_PER_TICK"]
+__all__ = [
+    "Settings",
+    "Command",
+    "Snapshot",
+    "Controls",
+    "PAPER_VALUES",
+    "settings_from_scenario",
+    "MAX_QUEUED_COMMANDS",
+    "COMMANDS_PER_TICK",
+]
 
 log = logging.getLogger("continuum.app")
 
@@ -60,9 +68,16 @@ class Settings:
 
 def settings_from_scenario(sc: Scenario, paused: bool = False, **view) -> Settings:
     return Settings(
-        Q=_scalar(sc.estimator.Q), R=_scalar(sc.estimator.R), c=float(sc.field.c), eta=float(sc.field.eta),
-        rho0=float(sc.field.rho0), planner=sc.planner, sigma=float(sc.sensor.sigma),
-        dropout=float(sc.sensor.dropout), paused=paused, **view,
+        Q=_scalar(sc.estimator.Q),
+        R=_scalar(sc.estimator.R),
+        c=float(sc.field.c),
+        eta=float(sc.field.eta),
+        rho0=float(sc.field.rho0),
+        planner=sc.planner,
+        sigma=float(sc.sensor.sigma),
+        dropout=float(sc.sensor.dropout),
+        paused=paused,
+        **view,
     )
 
 

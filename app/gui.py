@@ -1,8 +1,10 @@
 """The control panel: widgets, their callbacks, read-outs and live plots.
 
-Callbacks (run by viser on its thread pool) only call the :class:`~app.application.App`
-action methods, which write the shared snapshot; the loop thread refreshes
-the read-outs and plots through :meth:`Gui.show_readouts` / :meth:`Gui.show_plots`.
+:func:`build_gui` builds it one folder at a time (``_run_folder``,
+``_gains_folder``, ...). Callbacks (run by viser on its thread pool) only call
+the methods of an :class:`~app.actions.Actions`, which record the request for
+the loop thread; the loop thread shows its results through the ``show_*`` and
+``sync_*`` methods of :class:`Gui`.
 Every value a browser sends passes the :class:`~app.widgets.InputGate` first,
 and every callback re-checks it (:func:`~app.widgets.on_checked`); numbers are
 typed into boxes and applied on Enter (:class:`~app.widgets.NumberField`).
@@ -11,16 +13,17 @@ typed into boxes and applied on Enter (:class:`~app.widgets.NumberField`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Dict, Optional, Sequence
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence
 
 import numpy as np
 import viser
 from viser import uplot
 
-from .widgets import InputGate, NumberField, VectorField, on_checked
+from continuum import planning
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .application import App
+from .actions import Actions
+from .controls import Settings
+from .widgets import InputGate, NumberField, VectorField, on_checked
 
 __all__ = ["Gui", "build_gui", "NUMBER_FIELDS", "POSITION_RANGE_MM", "VELOCITY_RANGE_MM_S"]
 
@@ -43,8 +46,19 @@ VELOCITY_RANGE_MM_S = (-100.0, 100.0)
 
 def _field(gui: viser.GuiApi, key: str, value: float, on_change, hint: str) -> NumberField:
     label, unit, scale, lo, hi, log = NUMBER_FIELDS[key]
-    return NumberField(gui, label, value, lo, hi, on_change, unit=unit, scale=scale, log=log,
-                       step=0.05 if key == "dropout" else None, hint=hint)
+    return NumberField(
+        gui,
+        label,
+        value,
+        lo,
+        hi,
+        on_change,
+        unit=unit,
+        scale=scale,
+        log=log,
+        step=0.05 if key == "dropout" else None,
+        hint=hint,
+    )
 
 
 @dataclass
@@ -102,10 +116,15 @@ class Gui:
         self.motion.visible = has  # (button groups cannot be disabled)
 
     def selected_uid(self) -> Optional[int]:
-        v = self.obstacle.value
-        if not v.startswith("obstacle ") or not v[9:].isdigit():
-            return None
-        return int(v[9:])
+        return _selected_uid(self.obstacle)
+
+    def show_paused(self, paused: bool) -> None:
+        self.pause.value = bool(paused)  # type: ignore[misc]  # viser's stubs declare .value read-only; it has a setter
+
+    def show_planner(self, name: str) -> None:
+        """Show the planner in force (after a refused change)."""
+        if name in self.planner.options:
+            self.planner.value = name  # type: ignore[misc]  # (as in show_paused)
 
     def show_error(self, text: Optional[str]) -> None:
         self.error.content = text or ""
@@ -127,158 +146,212 @@ class Gui:
         self.plot_tendons.data = (t, *q_true_mm, *q_est_mm)
 
 
+def _selected_uid(obstacle: viser.GuiDropdownHandle) -> Optional[int]:
+    """The uid of the obstacle selected in the Obstacles menu (None: none)."""
+    v = obstacle.value
+    if not v.startswith("obstacle ") or not v[9:].isdigit():
+        return None
+    return int(v[9:])
+
+
 def _plot(gui: viser.GuiApi, title: str, series: Sequence[uplot.Series], n_y: int) -> viser.GuiUplotHandle:
     data = tuple(np.zeros(2) for _ in range(n_y + 1))
     data[0][1] = 1.0
     return gui.add_uplot(
-        data, (uplot.Series(label="t (s)"), *series), title=title,
+        data,
+        (uplot.Series(label="t (s)"), *series),
+        title=title,
         scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
-        legend=uplot.Legend(show=True), aspect=1.6)
+        legend=uplot.Legend(show=True),
+        aspect=1.6,
+    )
 
 
-def build_gui(server: viser.ViserServer, app: "App", scenario_names: Sequence[str], current: str) -> Gui:
-    """Create the control panel; every callback calls an ``app`` action."""
-    gui = server.gui
-    gui.configure_theme(control_width="medium", show_share_button=False)
-    s = app.controls.settings
-    colours = ("#d62728", "#2ca02c", "#1f77b4")
+def _on_click(button: viser.GuiButtonHandle, action: Callable[[], object]) -> None:
+    """Call ``action()`` on each click of ``button``."""
+    button.on_click(lambda event: action())
 
+
+def _run_folder(
+    gui: viser.GuiApi, actions: Actions, s: Settings, scenario_names: Sequence[str], current: str
+) -> Dict[str, Any]:
+    """Run: pause, single step, reset, the Scenario and Planner menus, screenshot, record."""
     with gui.add_folder("Run"):
-        error = gui.add_markdown("", visible=False)
-        pause = gui.add_checkbox("Pause", initial_value=s.paused)
-        step = gui.add_button("Single step", icon=viser.Icon.PLAYER_TRACK_NEXT)
-        reset = gui.add_button("Reset (new random estimate)", icon=viser.Icon.REFRESH)
+        h: Dict[str, Any] = {"error": gui.add_markdown("", visible=False)}
+        h["pause"] = gui.add_checkbox("Pause", initial_value=s.paused)
+        h["step"] = gui.add_button("Single step", icon=viser.Icon.PLAYER_TRACK_NEXT)
+        h["reset"] = gui.add_button("Reset (new random estimate)", icon=viser.Icon.REFRESH)
         options = tuple(scenario_names) if current in scenario_names else (current, *scenario_names)
-        scenario = gui.add_dropdown("Scenario", options, initial_value=current)
-        planner = gui.add_dropdown("Planner", ("safe", "paper", "none"), initial_value=s.planner)
-        screenshot = gui.add_button("Screenshot", icon=viser.Icon.CAMERA)
-        record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red")
-        stop = gui.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP, disabled=True)
-        status = gui.add_markdown("")
+        h["scenario"] = gui.add_dropdown("Scenario", options, initial_value=current)
+        h["planner"] = gui.add_dropdown("Planner", planning.names(), initial_value=s.planner)
+        h["screenshot"] = gui.add_button("Screenshot", icon=viser.Icon.CAMERA)
+        h["record"] = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red")
+        h["stop"] = gui.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP, disabled=True)
+        h["status"] = gui.add_markdown("")
+    on_checked(h["pause"], lambda v: actions.set_param(paused=v))
+    _on_click(h["step"], actions.step_once)
+    _on_click(h["reset"], actions.reset)
+    on_checked(h["scenario"], actions.load_scenario, clients_only=True)  # not when the server shows the loaded one
+    on_checked(h["planner"], lambda v: actions.set_param(planner=v))
 
+    @h["screenshot"].on_click
+    def _(event) -> None:  # viser runs this on its thread pool, never on the loop thread
+        if event.client is not None:
+            actions.screenshot_for(event.client)
+
+    _on_click(h["record"], actions.start_recording)
+    _on_click(h["stop"], actions.stop_recording)
+    return h
+
+
+#: The Gains folder's fields and their hints.
+GAIN_HINTS = {
+    "Q": "filter process noise (times I)",
+    "R": "filter measurement noise (times I)",
+    "eta": "repulsive gain, eq. (27)",
+    "rho0": "influence distance, eq. (25)",
+    "c": "attractive gain, eq. (26)",
+}
+#: The Sensor folder's fields and their hints.
+SENSOR_HINTS = {"sigma": "simulated tracker noise std", "dropout": "probability that a tick has no measurement"}
+
+
+def _fields(gui: viser.GuiApi, actions: Actions, s: Settings, hints: Mapping[str, str]) -> Dict[str, NumberField]:
+    """One number field per key of ``hints``, each setting its own parameter."""
+    return {
+        key: _field(gui, key, getattr(s, key), lambda v, key=key: actions.set_param(**{key: v}), hint)
+        for key, hint in hints.items()
+    }
+
+
+def _gains_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, Any]:
+    """Gains (live): Q, R, eta, rho0, c and the Table I button."""
     with gui.add_folder("Gains (live)"):
-        sliders = {
-            "Q": _field(gui, "Q", s.Q, lambda v: app.set_param(Q=v), "filter process noise (times I)"),
-            "R": _field(gui, "R", s.R, lambda v: app.set_param(R=v), "filter measurement noise (times I)"),
-            "eta": _field(gui, "eta", s.eta, lambda v: app.set_param(eta=v), "repulsive gain, eq. (27)"),
-            "rho0": _field(gui, "rho0", s.rho0, lambda v: app.set_param(rho0=v), "influence distance, eq. (25)"),
-            "c": _field(gui, "c", s.c, lambda v: app.set_param(c=v), "attractive gain, eq. (26)"),
-        }
+        sliders = _fields(gui, actions, s, GAIN_HINTS)
         paper_values = gui.add_button("Paper values (Table I)")
+    _on_click(paper_values, actions.paper_values)
+    return {"sliders": sliders, "paper_values": paper_values}
 
+
+def _sensor_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, NumberField]:
+    """Sensor: the tracker's noise and dropout."""
     with gui.add_folder("Sensor"):
-        sliders["sigma"] = _field(gui, "sigma", s.sigma, lambda v: app.set_param(sigma=v),
-                                  "simulated tracker noise std")
-        sliders["dropout"] = dropout = _field(gui, "dropout", s.dropout, lambda v: app.set_param(dropout=v),
-                                              "probability that a tick has no measurement")
+        return _fields(gui, actions, s, SENSOR_HINTS)
 
+
+def _obstacles_folder(gui: viser.GuiApi, actions: Actions) -> Dict[str, Any]:
+    """Obstacles: the selected one's motion, velocity and position; add, remove."""
     with gui.add_folder("Obstacles"):
         obstacle = gui.add_dropdown("Selected", ("(none)",))
         motion = gui.add_button_group("Motion", ("scripted", "velocity", "hold"))
 
         def commit_velocity(v) -> None:  # a committed velocity sets the motion to it
-            uid = g.selected_uid()
+            uid = _selected_uid(obstacle)
             if uid is not None:
-                app.set_obstacle_motion(uid, "velocity", v)
+                actions.set_obstacle_motion(uid, "velocity", v)
 
         def commit_position(p) -> None:
-            uid = g.selected_uid()
+            uid = _selected_uid(obstacle)
             if uid is not None:
-                app.move_obstacle(uid, p)
+                actions.move_obstacle(uid, p)
 
-        velocity = VectorField(gui, "Velocity", (-0.01, 0.0, 0.0), *VELOCITY_RANGE_MM_S, commit_velocity,
-                               unit="mm/s", scale=1000.0, hint="the selected obstacle moves at this velocity")
-        position = VectorField(gui, "Move to", (0.05, 0.0, 0.05), *POSITION_RANGE_MM, commit_position,
-                               unit="mm", scale=1000.0, hint="hold the selected obstacle at this point")
+        velocity = VectorField(
+            gui, "Velocity", (-0.01, 0.0, 0.0), *VELOCITY_RANGE_MM_S, commit_velocity,
+            unit="mm/s", scale=1000.0, hint="the selected obstacle moves at this velocity",
+        )  # fmt: skip
+        position = VectorField(
+            gui, "Move to", (0.05, 0.0, 0.05), *POSITION_RANGE_MM, commit_position,
+            unit="mm", scale=1000.0, hint="hold the selected obstacle at this point",
+        )  # fmt: skip
         add_obstacle = gui.add_button("Add obstacle", icon=viser.Icon.PLUS)
         remove_obstacle = gui.add_button("Remove selected", icon=viser.Icon.TRASH)
 
-    with gui.add_folder("View", expand_by_default=False):
-        show_tendons = gui.add_checkbox("Tendons", initial_value=s.show_tendons)
-        show_arrows = gui.add_checkbox("Velocity arrows", initial_value=s.show_arrows)
-        show_shells = gui.add_checkbox("rho0 shells", initial_value=s.show_shells)
-
-    with gui.add_folder("Read-outs"):
-        readouts = gui.add_markdown("waiting for the first tick")
-
-    with gui.add_folder("Plots (last 20 s)"):
-        plot_error = _plot(gui, "tip estimation error (mm)", (uplot.Series(label="error", stroke="#d62728", width=1.5),), 1)
-        plot_clearance = _plot(gui, "clearance (mm)", (uplot.Series(label="clearance", stroke="#1f77b4", width=1.5),), 1)
-        plot_tendons = _plot(
-            gui, "tendon lengths (mm): true, estimated dashed",
-            tuple(uplot.Series(label=f"l{i + 1}", stroke=colours[i], width=1.5) for i in range(3))
-            + tuple(uplot.Series(label=f"l{i + 1} est", stroke=colours[i], width=1.0, dash=(4.0, 3.0)) for i in range(3)),
-            6)
-
-    g = Gui(server=server, pause=pause, step=step, reset=reset, scenario=scenario, planner=planner, sliders=sliders,
-            paper_values=paper_values, dropout=dropout, obstacle=obstacle, motion=motion, velocity=velocity,
-            position=position, add_obstacle=add_obstacle, remove_obstacle=remove_obstacle,
-            show_tendons=show_tendons, show_arrows=show_arrows, show_shells=show_shells, screenshot=screenshot,
-            record=record, stop=stop, status=status, error=error, readouts=readouts, plot_error=plot_error,
-            plot_clearance=plot_clearance, plot_tendons=plot_tendons, gate=InputGate.install(server))
-
-    # ---- callbacks: each only calls an App action, with a checked value ----------
-    on_checked(pause, lambda v: app.set_param(paused=v))
-
-    @step.on_click
-    def _(event) -> None:
-        app.step_once()
-
-    @reset.on_click
-    def _(event) -> None:
-        app.reset()
-
-    on_checked(scenario, app.load_scenario, clients_only=True)  # not when the server shows the loaded one
-    on_checked(planner, lambda v: app.set_param(planner=v))
-
-    @paper_values.on_click
-    def _(event) -> None:
-        app.paper_values()
-
     def set_motion(mode: str) -> None:
-        uid = g.selected_uid()
+        uid = _selected_uid(obstacle)
         if uid is None:
             return
         if mode == "velocity":
-            app.set_obstacle_motion(uid, "velocity", velocity.value)
+            actions.set_obstacle_motion(uid, "velocity", velocity.value)
         else:
-            app.set_obstacle_motion(uid, {"hold": "dragged"}.get(mode, mode))
-
-    on_checked(motion, set_motion)
+            actions.set_obstacle_motion(uid, {"hold": "dragged"}.get(mode, mode))
 
     def show_selected(_value) -> None:
-        uid = g.selected_uid()
-        p = app.obstacle_position(uid) if uid is not None else None
+        uid = _selected_uid(obstacle)
+        p = actions.obstacle_position(uid) if uid is not None else None
         if p is not None:
             position.set(p)
 
-    on_checked(obstacle, show_selected)
-
-    @add_obstacle.on_click
-    def _(event) -> None:
-        app.add_obstacle()
-
-    @remove_obstacle.on_click
-    def _(event) -> None:
-        uid = g.selected_uid()
+    def remove_selected() -> None:
+        uid = _selected_uid(obstacle)
         if uid is not None:
-            app.remove_obstacle(uid)
+            actions.remove_obstacle(uid)
 
-    for key, handle in (("show_tendons", show_tendons), ("show_arrows", show_arrows), ("show_shells", show_shells)):
-        on_checked(handle, lambda v, key=key: app.set_param(**{key: v}))
+    on_checked(motion, set_motion)
+    on_checked(obstacle, show_selected)
+    _on_click(add_obstacle, actions.add_obstacle)
+    _on_click(remove_obstacle, remove_selected)
+    return {
+        "obstacle": obstacle,
+        "motion": motion,
+        "velocity": velocity,
+        "position": position,
+        "add_obstacle": add_obstacle,
+        "remove_obstacle": remove_obstacle,
+    }
 
-    @screenshot.on_click
-    def _(event) -> None:
-        # viser runs this on its thread pool, never on the loop thread
-        if event.client is not None:
-            app.screenshot_for(event.client)
 
-    @record.on_click
-    def _(event) -> None:
-        app.start_recording()
+#: The View folder's checkboxes: setting -> label.
+VIEW_CHECKBOXES = {"show_tendons": "Tendons", "show_arrows": "Velocity arrows", "show_shells": "rho0 shells"}
 
-    @stop.on_click
-    def _(event) -> None:
-        app.stop_recording()
 
-    return g
+def _view_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, viser.GuiCheckboxHandle]:
+    """View (closed at first): what the scene draws."""
+    with gui.add_folder("View", expand_by_default=False):
+        boxes = {key: gui.add_checkbox(label, initial_value=getattr(s, key)) for key, label in VIEW_CHECKBOXES.items()}
+    for key, handle in boxes.items():
+        on_checked(handle, lambda v, key=key: actions.set_param(**{key: v}))
+    return boxes
+
+
+def _plots_folder(gui: viser.GuiApi) -> Dict[str, viser.GuiUplotHandle]:
+    """Plots (last 20 s): tip error, clearance, tendon lengths."""
+    colours = ("#d62728", "#2ca02c", "#1f77b4")
+    true = tuple(uplot.Series(label=f"l{i + 1}", stroke=colours[i], width=1.5) for i in range(3))
+    est = tuple(uplot.Series(label=f"l{i + 1} est", stroke=colours[i], width=1.0, dash=(4.0, 3.0)) for i in range(3))
+    with gui.add_folder("Plots (last 20 s)"):
+        error = (uplot.Series(label="error", stroke="#d62728", width=1.5),)
+        clearance = (uplot.Series(label="clearance", stroke="#1f77b4", width=1.5),)
+        return {
+            "plot_error": _plot(gui, "tip estimation error (mm)", error, 1),
+            "plot_clearance": _plot(gui, "clearance (mm)", clearance, 1),
+            "plot_tendons": _plot(gui, "tendon lengths (mm): true, estimated dashed", true + est, 6),
+        }
+
+
+def build_gui(
+    server: viser.ViserServer, actions: Actions, settings: Settings, scenario_names: Sequence[str], current: str
+) -> Gui:
+    """Create the control panel, one folder after the other, showing
+    ``settings``; every callback calls one of ``actions``."""
+    gui = server.gui
+    gui.configure_theme(control_width="medium", show_share_button=False)
+    run = _run_folder(gui, actions, settings, scenario_names, current)
+    gains = _gains_folder(gui, actions, settings)
+    sensor = _sensor_folder(gui, actions, settings)
+    obstacles = _obstacles_folder(gui, actions)
+    view = _view_folder(gui, actions, settings)
+    with gui.add_folder("Read-outs"):
+        readouts = gui.add_markdown("waiting for the first tick")
+    plots = _plots_folder(gui)
+    return Gui(
+        server=server,
+        sliders={**gains["sliders"], **sensor},
+        paper_values=gains["paper_values"],
+        dropout=sensor["dropout"],
+        readouts=readouts,
+        gate=InputGate.install(server),
+        **run,
+        **obstacles,
+        **view,
+        **plots,
+    )

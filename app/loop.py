@@ -24,9 +24,14 @@ log = logging.getLogger("continuum.app")
 class LoopThread(threading.Thread):
     """Calls ``body()`` every ``period`` seconds until :meth:`stop`."""
 
-    def __init__(self, period: float, body: Callable[[], None],
-                 on_error: Optional[Callable[[BaseException], None]] = None,
-                 clock: Callable[[], float] = time.monotonic, name: str = "continuum-loop"):
+    def __init__(
+        self,
+        period: float,
+        body: Callable[[], None],
+        on_error: Optional[Callable[[BaseException], None]] = None,
+        clock: Callable[[], float] = time.monotonic,
+        name: str = "continuum-loop",
+    ):
         super().__init__(name=name, daemon=True)
         if not (period > 0):
             raise ValueError(f"period must be positive seconds; got {period!r}")
@@ -64,7 +69,7 @@ class LoopThread(threading.Thread):
         over that window in s, late ticks so far)."""
         now = self.clock()
         with self._lock:
-            pairs = [(s, d) for s, d in zip(self._starts, self._durations) if now - s <= window]
+            pairs = [(s, d) for s, d in zip(self._starts, self._durations, strict=True) if now - s <= window]
         if len(pairs) >= 2:
             span = max(now - pairs[0][0], 1e-9)
             rate = len(pairs) / span if span >= window * 0.5 else len(pairs) / window

@@ -33,22 +33,36 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="continuum-app",
         description="Browser app: drag obstacles and the target, tune the gains live, watch the EKF "
-                    "estimate against the truth, take screenshots and record sessions.")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="interface to serve on (default 127.0.0.1; 0.0.0.0 opens the app to every network)")
+        "estimate against the truth, take screenshots and record sessions.",
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to serve on (default 127.0.0.1; 0.0.0.0 opens the app to every network)",
+    )
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
-    p.add_argument("--token", default=None,
-                   help="secret the URL must carry (8-512 characters A-Z a-z 0-9 . _ ~ -); required, and made up "
-                        "when not given, if --host is not loopback")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
-                   help=f"built-in scenario name or TOML file (default {DEFAULT_SCENARIO})")
-    p.add_argument("--output-dir", default="continuum-output",
-                   help="where screenshots and recordings go (default ./continuum-output)")
+    p.add_argument(
+        "--token",
+        default=None,
+        help="secret the URL must carry (8-512 characters A-Z a-z 0-9 . _ ~ -); required, and made up "
+        "when not given, if --host is not loopback",
+    )
+    p.add_argument(
+        "--scenario", default=DEFAULT_SCENARIO, help=f"built-in scenario name or TOML file (default {DEFAULT_SCENARIO})"
+    )
+    p.add_argument(
+        "--output-dir",
+        default="continuum-output",
+        help="where screenshots and recordings go (default ./continuum-output)",
+    )
     p.add_argument("--paused", action="store_true", help="start paused")
     p.add_argument("--record", action="store_true", help="start recording at launch")
-    p.add_argument("--max-record-s", default="600", metavar="S",
-                   help="longest recording in seconds of simulated time; it stops and saves itself "
-                        "there (default 600)")
+    p.add_argument(
+        "--max-record-s",
+        default="600",
+        metavar="S",
+        help="longest recording in seconds of simulated time; it stops and saves itself there (default 600)",
+    )
     p.add_argument("--verbose", action="store_true", help="log more (and show viser's own banner)")
     return p.parse_args(argv)
 
@@ -76,60 +90,45 @@ def scenario_files(arg: str, name: str, builtins) -> dict:
     return {f"{name} ({path.name})" if name in builtins else name: path}
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    args = parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    from continuum.scenarios import ScenarioError, builtin_names, load_scenario
+class _UsageError(Exception):
+    """A bad command line: its message is the one line printed (exit 2)."""
+
+
+def _checked_inputs(args: argparse.Namespace):
+    """(scenario, recording cap, output dir) from the parsed arguments, every
+    one checked; _UsageError naming what is wrong otherwise."""
+    from pathlib import Path
+
+    from continuum.scenarios import ScenarioError, load_scenario
+
+    from .recording import check_max_record_s
+    from .security import validate_token
 
     try:
         scenario = load_scenario(args.scenario)
     except (ScenarioError, OSError, ValueError) as exc:
-        print(f"continuum-app: {exc}", file=sys.stderr)
-        return 2
-    from .recording import check_max_record_s
-
+        raise _UsageError(str(exc)) from None
     try:
         max_record_s = check_max_record_s(args.max_record_s)
     except ValueError as exc:
-        print(f"continuum-app: --max-record-s: {exc}", file=sys.stderr)
-        return 2
+        raise _UsageError(f"--max-record-s: {exc}") from None
     if not (0 <= args.port <= 65535):
-        print(f"continuum-app: --port must be 0-65535; got {args.port}", file=sys.stderr)
-        return 2
+        raise _UsageError(f"--port must be 0-65535; got {args.port}")
     if args.token is not None:
-        from .security import validate_token
-
         try:
             validate_token(args.token)
         except ValueError as exc:
-            print(f"continuum-app: {exc}", file=sys.stderr)
-            return 2
+            raise _UsageError(str(exc)) from None
     try:
-        from pathlib import Path
-
         out = Path(args.output_dir)
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        print(f"continuum-app: cannot use --output-dir {args.output_dir!r}: {exc}", file=sys.stderr)
-        return 2
+        raise _UsageError(f"cannot use --output-dir {args.output_dir!r}: {exc}") from None
+    return scenario, max_record_s, out
 
-    from .application import App
 
-    try:
-        app = App(scenario, host=args.host, port=args.port, output_dir=out, paused=args.paused,
-                  verbose=args.verbose, token=args.token,
-                  scenario_files=scenario_files(args.scenario, scenario.name, builtin_names()),
-                  max_record_s=max_record_s)
-    except OSError as exc:
-        print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
-        return 2
-    app.start()
-    if args.record:
-        app.start_recording()
-    for line in banner(app, args.host, scenario.name):
-        print(line, flush=True)
-
+def _serve_until_signalled(app) -> None:
+    """Wait for Ctrl-C or SIGTERM, then stop ``app`` and print what it saved."""
     done = threading.Event()
 
     def on_signal(signum, frame):  # SIGINT / SIGTERM: end the wait below
@@ -150,6 +149,44 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         for path in saved:
             print(f"continuum-app: saved {path}", flush=True)
         print("continuum-app: stopped", flush=True)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        scenario, max_record_s, out = _checked_inputs(args)
+    except _UsageError as exc:
+        print(f"continuum-app: {exc}", file=sys.stderr)
+        return 2
+    from continuum.scenarios import builtin_names
+
+    from .application import App
+
+    try:
+        app = App(
+            scenario,
+            host=args.host,
+            port=args.port,
+            output_dir=out,
+            paused=args.paused,
+            verbose=args.verbose,
+            token=args.token,
+            scenario_files=scenario_files(args.scenario, scenario.name, builtin_names()),
+            max_record_s=max_record_s,
+        )
+    except OSError as exc:
+        print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
+        return 2
+    app.start()
+    if args.record:
+        app.start_recording()
+    for line in banner(app, args.host, scenario.name):
+        print(line, flush=True)
+    _serve_until_signalled(app)
     return 0
 
 

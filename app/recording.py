@@ -5,10 +5,10 @@ What a :class:`Recording` holds in memory is bounded whatever its length:
 - the **time series**: every :data:`CHUNK_TICKS` ticks a writer thread appends
   their CSV rows (:meth:`continuum.recorder.Recorder.csv_rows`) to
   ``<base>.csv.part`` and the raw bytes of their arrays to ``<base>.npz.part``
-  (their dtypes and shapes are kept in memory: a few numbers per chunk); :meth:`Recording.save` joins them into ``<base>.csv`` (one
-  header, rows padded with absent obstacles to the most seen) and
-  ``<base>.npz`` (uncompressed; the columns of
-  :meth:`continuum.recorder.Recorder.arrays`);
+  (their dtypes and shapes are kept in memory: a few numbers per chunk);
+  :meth:`Recording.save` joins them into ``<base>.csv`` (one header, rows
+  padded with absent obstacles to the most seen) and ``<base>.npz``
+  (uncompressed; the columns of :meth:`continuum.recorder.Recorder.arrays`);
 - the **scene** (viser's scene serializer, which keeps every message it sees)
   is cut into parts of :data:`SCENE_PART_S` seconds: each finished part is
   written by a saver thread as ``<base>.viser`` + ``<base>.html`` (the first)
@@ -38,8 +38,7 @@ import viser
 
 from continuum.recorder import Recorder
 
-__all__ = ["Recording", "DEFAULT_MAX_RECORD_S", "SCENE_PART_S", "CHUNK_TICKS", "scene_files",
-           "check_max_record_s"]
+__all__ = ["Recording", "DEFAULT_MAX_RECORD_S", "SCENE_PART_S", "CHUNK_TICKS", "scene_files", "check_max_record_s"]
 
 log = logging.getLogger("continuum.app")
 
@@ -102,7 +101,7 @@ class SeriesWriter:
         # per chunk written: ticks, obstacles, CSV bytes, and (name, dtype, shape) of each array
         self._chunks: List[Tuple[int, int, int, List[Tuple[str, np.dtype, tuple]]]] = []
         self._names: Optional[List[str]] = None  # CSV columns before the obstacles
-        self._queue: "queue.Queue[Optional[Recorder]]" = queue.Queue()
+        self._queue: queue.Queue[Optional[Recorder]] = queue.Queue()
         self.error: Optional[BaseException] = None
         self._thread = threading.Thread(target=self._run, name="continuum-series", daemon=True)
         self._thread.start()
@@ -136,7 +135,7 @@ class SeriesWriter:
         names, rows = chunk.csv_rows()
         m = chunk.n_obstacles()
         if self._names is None:
-            self._names = names[:len(names) - len(_OBSTACLE_FIELDS) * m]
+            self._names = names[: len(names) - len(_OBSTACLE_FIELDS) * m]
         text = io.StringIO()
         csv.writer(text, lineterminator="\n").writerows(rows)
         data = text.getvalue().encode("utf-8")
@@ -182,7 +181,8 @@ class SeriesWriter:
                 if k < m:
                     text = io.StringIO()
                     csv.writer(text, lineterminator="\n").writerows(
-                        row + list(_ABSENT) * (m - k) for row in csv.reader(io.StringIO(data.decode("utf-8"))))
+                        row + list(_ABSENT) * (m - k) for row in csv.reader(io.StringIO(data.decode("utf-8")))
+                    )
                     data = text.getvalue().encode("utf-8")
                 dst.write(data)
 
@@ -280,8 +280,7 @@ class Recording:
         self._scene = None
         self._part += 1
         self._part_elapsed = 0.0
-        saver = threading.Thread(target=self._save_part, args=(scene, base), name="continuum-scene-part",
-                                 daemon=True)
+        saver = threading.Thread(target=self._save_part, args=(scene, base), name="continuum-scene-part", daemon=True)
         self._part_savers.append(saver)
         saver.start()
 
@@ -328,5 +327,5 @@ class Recording:
         return paths + series
 
     def _part_number(self, path: Path) -> int:
-        stem = path.name[len(self.base.name):]
+        stem = path.name[len(self.base.name) :]
         return int(stem.split(".")[1][4:]) if stem.startswith(".part") else 1

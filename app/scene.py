@@ -5,7 +5,8 @@ Names follow viser's examples: ``/robot/truth``, ``/robot/estimate``,
 ``/target/dot``, ``/obstacles/<uid>`` (a gizmo) with ``/sphere`` and
 ``/shell`` under it. Geometry comes from :mod:`continuum.viz`; the update
 only assigns properties, and viser sends only the ones whose value changed.
-All methods except the gizmo callbacks run on the loop thread.
+All methods except the gizmo callbacks run on the loop thread; the gizmo
+callbacks only call an :class:`~app.actions.Actions`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import viser
 
 from continuum import kinematics, viz
 
-from .controls import Controls
+from .actions import Actions
 
 __all__ = ["SceneView", "INITIAL_CAMERA"]
 
@@ -37,8 +38,12 @@ V_REP = (220, 40, 40)
 TENDON = (40, 40, 40)
 
 #: A view of the 10 cm arm, its target and an obstacle crossing its middle.
-INITIAL_CAMERA = {"position": (0.100, -0.240, 0.115), "look_at": (0.025, 0.0, 0.050), "up": (0.0, 0.0, 1.0),
-                  "fov": 0.96}
+INITIAL_CAMERA = {
+    "position": (0.100, -0.240, 0.115),
+    "look_at": (0.025, 0.0, 0.050),
+    "up": (0.0, 0.0, 1.0),
+    "fov": 0.96,
+}
 
 N_POINTS = 24  # rings along the tube
 N_SIDES = 20  # vertices per ring
@@ -52,9 +57,10 @@ GIZMO_SCALE = 0.025
 class SceneView:
     """Owns every scene node of the app."""
 
-    def __init__(self, server: viser.ViserServer, controls: Controls, robot, n_psp: int, rho0: float):
+    def __init__(self, server: viser.ViserServer, actions: Actions, robot, n_psp: int, rho0: float):
+        """``actions``: where a drag of a gizmo goes (its ``drag_target`` / ``drag_obstacle``)."""
         self.server = server
-        self.controls = controls
+        self.actions = actions
         self.robot = robot
         scene = server.scene
         scene.set_up_direction("+z")
@@ -66,34 +72,71 @@ class SceneView:
         server.initial_camera.near = 0.002
         server.initial_camera.far = 20.0
 
-        scene.add_grid("/grid", width=0.3, height=0.3, cell_size=0.01, section_size=0.05,
-                       cell_color=(215, 215, 215), section_color=(160, 160, 160), shadow_opacity=0.0)
+        scene.add_grid(
+            "/grid",
+            width=0.3,
+            height=0.3,
+            cell_size=0.01,
+            section_size=0.05,
+            cell_color=(215, 215, 215),
+            section_color=(160, 160, 160),
+            shadow_opacity=0.0,
+        )
         scene.add_frame("/base", axes_length=0.025, axes_radius=0.0012, origin_radius=0.0025)
 
         q0 = np.asarray(robot.q0, dtype=float)
         pts = viz.backbone_points(q0, robot.d, N_POINTS)
         self._faces = viz.tube_faces(N_POINTS, N_SIDES)
         self.truth = scene.add_mesh_simple(
-            "/robot/truth", viz.tube_vertices(pts, robot.radius, N_SIDES), self._faces, color=TRUTH,
-            cast_shadow=False, receive_shadow=False)
+            "/robot/truth",
+            viz.tube_vertices(pts, robot.radius, N_SIDES),
+            self._faces,
+            color=TRUTH,
+            cast_shadow=False,
+            receive_shadow=False,
+        )
         self.ghost = scene.add_mesh_simple(
-            "/robot/estimate", viz.tube_vertices(pts, robot.radius * GHOST_SCALE, N_SIDES), self._faces,
-            color=GHOST, opacity=0.35, side="double", cast_shadow=False, receive_shadow=False)
+            "/robot/estimate",
+            viz.tube_vertices(pts, robot.radius * GHOST_SCALE, N_SIDES),
+            self._faces,
+            color=GHOST,
+            opacity=0.35,
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
+        )
         self.tendons = scene.add_line_segments(
-            "/robot/truth/tendons", self._tendon_segments(q0), TENDON, thickness=1.5, thickness_units="screen")
+            "/robot/truth/tendons", self._tendon_segments(q0), TENDON, thickness=1.5, thickness_units="screen"
+        )
         self._n_psp = -1
         self.psp = None
         self._psp_colors_key = None
         self._ensure_psp(n_psp)
-        self.meas = scene.add_point_cloud("/sensor/tip", np.zeros((1, 3)), MEAS, point_size=0.005,
-                                          point_shape="circle", precision="float32")
-        self.trail = scene.add_point_cloud("/sensor/trail", np.zeros((1, 3)), MEAS, point_size=0.0015,
-                                           point_shape="circle", precision="float32")
+        self.meas = scene.add_point_cloud(
+            "/sensor/tip", np.zeros((1, 3)), MEAS, point_size=0.005, point_shape="circle", precision="float32"
+        )
+        self.trail = scene.add_point_cloud(
+            "/sensor/trail", np.zeros((1, 3)), MEAS, point_size=0.0015, point_shape="circle", precision="float32"
+        )
         self._trail: deque = deque(maxlen=TRAIL)
-        self.v_att = scene.add_arrows("/robot/estimate/v_att", np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]], V_ATT,
-                                      shaft_radius=0.0012, head_radius=0.0028, head_length=0.006, visible=False)
-        self.v_rep = scene.add_arrows("/robot/estimate/v_rep", np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]], V_REP,
-                                      shaft_radius=0.0012, head_radius=0.0028, head_length=0.006, visible=False)
+        self.v_att = scene.add_arrows(
+            "/robot/estimate/v_att",
+            np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]],
+            V_ATT,
+            shaft_radius=0.0012,
+            head_radius=0.0028,
+            head_length=0.006,
+            visible=False,
+        )
+        self.v_rep = scene.add_arrows(
+            "/robot/estimate/v_rep",
+            np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]],
+            V_REP,
+            shaft_radius=0.0012,
+            head_radius=0.0028,
+            head_length=0.006,
+            visible=False,
+        )
 
         self.target: Optional[viser.TransformControlsHandle] = None
         self.obstacles: Dict[int, dict] = {}
@@ -113,8 +156,13 @@ class SceneView:
         segs = np.zeros((max(n, 1) * 32, 2, 3))
         segs[:, 1, 2] = 1e-4
         self.psp = self.server.scene.add_line_segments(
-            "/robot/estimate/psp", segs, np.tile(np.array(PSP, np.uint8), (len(segs), 2, 1)),
-            thickness=3.0, thickness_units="screen", visible=n > 0)
+            "/robot/estimate/psp",
+            segs,
+            np.tile(np.array(PSP, np.uint8), (len(segs), 2, 1)),
+            thickness=3.0,
+            thickness_units="screen",
+            visible=n > 0,
+        )
         self._n_psp = n
         self._psp_colors_key = None
 
@@ -122,18 +170,29 @@ class SceneView:
         """Create (or move) the target gizmo."""
         if self.target is None:
             self.target = self.server.scene.add_transform_controls(
-                "/target", scale=GIZMO_SCALE, disable_rotations=True, depth_test=False, opacity=0.8,
-                position=tuple(position))
-            self.server.scene.add_icosphere("/target/dot", radius=0.0025, color=TARGET, subdivisions=2,
-                                            cast_shadow=False, receive_shadow=False)
+                "/target",
+                scale=GIZMO_SCALE,
+                disable_rotations=True,
+                depth_test=False,
+                opacity=0.8,
+                position=tuple(position),
+            )
+            self.server.scene.add_icosphere(
+                "/target/dot", radius=0.0025, color=TARGET, subdivisions=2, cast_shadow=False, receive_shadow=False
+            )
             # the dot is hidden inside the tip once reached: a red ring around it stays visible
-            self.server.scene.add_line_segments("/target/ring", viz.rings(np.zeros((3, 3)), np.eye(3), 0.017),
-                                                TARGET, thickness=3.0, thickness_units="screen")
-            controls = self.controls
+            self.server.scene.add_line_segments(
+                "/target/ring",
+                viz.rings(np.zeros((3, 3)), np.eye(3), 0.017),
+                TARGET,
+                thickness=3.0,
+                thickness_units="screen",
+            )
+            actions = self.actions
 
             @self.target.on_update
             def _(event: viser.TransformControlsEvent) -> None:
-                controls.drag_target(event.target.position, event.phase)
+                actions.drag_target(event.target.position, event.phase)
         else:
             self.target.position = tuple(position)
         self.target.visible = visible
@@ -145,21 +204,37 @@ class SceneView:
             if uid not in keep:
                 node = self.obstacles.pop(uid)
                 node["gizmo"].remove()  # removes its children too
-        for uid, p, r in zip(uids, positions, radii):
+        for uid, p, r in zip(uids, positions, radii, strict=False):
             if uid in self.obstacles:
                 continue
             scene = self.server.scene
             gizmo = scene.add_transform_controls(
-                f"/obstacles/{uid}", scale=GIZMO_SCALE, disable_rotations=True, depth_test=False, opacity=0.8,
-                position=tuple(float(x) for x in p))
-            sphere = scene.add_icosphere(f"/obstacles/{uid}/sphere", radius=float(r), color=OBSTACLE,
-                                         subdivisions=3, cast_shadow=False, receive_shadow=False)
-            shell = scene.add_line_segments(f"/obstacles/{uid}/shell", self._shell_unit, SHELL, thickness=1.0,
-                                            thickness_units="screen", scale=self.rho0)
-            controls = self.controls
+                f"/obstacles/{uid}",
+                scale=GIZMO_SCALE,
+                disable_rotations=True,
+                depth_test=False,
+                opacity=0.8,
+                position=tuple(float(x) for x in p),
+            )
+            sphere = scene.add_icosphere(
+                f"/obstacles/{uid}/sphere",
+                radius=float(r),
+                color=OBSTACLE,
+                subdivisions=3,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            shell = scene.add_line_segments(
+                f"/obstacles/{uid}/shell",
+                self._shell_unit,
+                SHELL,
+                thickness=1.0,
+                thickness_units="screen",
+                scale=self.rho0,
+            )
 
-            def on_drag(event: viser.TransformControlsEvent, uid=uid) -> None:
-                controls.drag_obstacle(uid, event.target.position, event.phase)
+            def on_drag(event: viser.TransformControlsEvent, uid=uid, actions=self.actions) -> None:
+                actions.drag_obstacle(uid, event.target.position, event.phase)
 
             gizmo.on_update(on_drag)
             self.obstacles[uid] = {"gizmo": gizmo, "sphere": sphere, "shell": shell}
@@ -216,7 +291,7 @@ class SceneView:
             if tick.target is not None and "target" not in dragging:
                 self.target.position = tuple(float(x) for x in tick.target)
         hit = viz.colliding_obstacles(tick, robot) if tick.collision else np.zeros(len(uids), bool)
-        for uid, p, r, h in zip(uids, tick.obstacle_positions, tick.obstacle_radii, hit):
+        for uid, p, r, h in zip(uids, tick.obstacle_positions, tick.obstacle_radii, hit, strict=False):
             node = self.obstacles.get(uid)
             if node is None:
                 continue

@@ -41,8 +41,18 @@ import uuid
 from typing import Callable, Optional, Set, Tuple
 from urllib.parse import parse_qs, urlsplit
 
-__all__ = ["ConnectionGuard", "guarded_viser_server", "is_loopback", "validate_token", "new_token",
-           "MAX_RENDER_BYTES", "image_size", "check_render_reply", "request_render", "RenderSlots"]
+__all__ = [
+    "ConnectionGuard",
+    "guarded_viser_server",
+    "is_loopback",
+    "validate_token",
+    "new_token",
+    "MAX_RENDER_BYTES",
+    "image_size",
+    "check_render_reply",
+    "request_render",
+    "RenderSlots",
+]
 
 log = logging.getLogger("continuum.app.security")
 
@@ -160,8 +170,7 @@ class ConnectionGuard:
     def set_cookie(self, request, response) -> None:
         """On a tokened HTTP reply: remember the token for this browser's later requests."""
         if self.token is not None and "token" in parse_qs(urlsplit(request.path).query):
-            response.headers["Set-Cookie"] = (f"{self.cookie_name}={self.token}; Path=/; HttpOnly; "
-                                              "SameSite=Strict")
+            response.headers["Set-Cookie"] = f"{self.cookie_name}={self.token}; Path=/; HttpOnly; SameSite=Strict"
 
     def process_request(self, connection, request, then: Optional[Callable] = None):
         """A websockets ``process_request`` hook: 403 for a refused request,
@@ -211,8 +220,10 @@ def guarded_viser_server(guard: ConnectionGuard, **kwargs):
             ws_server.serve = original
     if not installed:
         server.stop()
-        raise RuntimeError("cannot guard the viser server: viser no longer builds it with "
-                           "websockets.asyncio.server.serve(process_request=...); app/security.py must follow")
+        raise RuntimeError(
+            "cannot guard the viser server: viser no longer builds it with "
+            "websockets.asyncio.server.serve(process_request=...); app/security.py must follow"
+        )
     guard.port = server.get_port()
     return server
 
@@ -243,11 +254,11 @@ def image_size(data: bytes, fmt: str) -> Tuple[int, int]:
             if marker in (0x01,) or 0xD0 <= marker <= 0xD7:  # segments without a length
                 i += 2
                 continue
-            (length,) = struct.unpack(">H", data[i + 2:i + 4])
+            (length,) = struct.unpack(">H", data[i + 2 : i + 4])
             if marker in _JPEG_SOF:
                 if length < 7 or i + 9 > len(data):
                     raise ValueError("render reply is a malformed JPEG")
-                height, width = struct.unpack(">HH", data[i + 5:i + 9])
+                height, width = struct.unpack(">HH", data[i + 5 : i + 9])
                 return width, height
             if marker == 0xDA or length < 2:  # image data before any frame header
                 break
@@ -268,8 +279,9 @@ def check_render_reply(data: bytes, fmt: str, width: int, height: int, max_bytes
         raise ValueError(f"render reply of {w} x {h} pixels does not fit the {width} x {height} requested")
 
 
-def request_render(client, height: int, width: int, *, fmt: str = "png", timeout: float = 30.0,
-                   max_bytes: int = MAX_RENDER_BYTES) -> bytes:
+def request_render(
+    client, height: int, width: int, *, fmt: str = "png", timeout: float = 30.0, max_bytes: int = MAX_RENDER_BYTES
+) -> bytes:
     """Ask ``client`` (a viser ClientHandle) to render its current view at
     ``width`` x ``height`` and return the encoded image, checked by
     :func:`check_render_reply` before anyone decodes it. The same exchange as
@@ -302,11 +314,18 @@ def request_render(client, height: int, width: int, *, fmt: str = "png", timeout
     connection.register_handler(_messages.GetRenderResponseMessage, on_reply)
     try:
         server.flush()
-        connection.queue_message(_messages.GetRenderRequestMessage(
-            format="image/png" if fmt == "png" else "image/jpeg", height=int(height), width=int(width),
-            quality=80, wxyz=tuple(float(x) for x in client.camera.wxyz),
-            position=tuple(float(x) for x in client.camera.position), fov=float(client.camera.fov),
-            render_uuid=render_uuid))
+        connection.queue_message(
+            _messages.GetRenderRequestMessage(
+                format="image/png" if fmt == "png" else "image/jpeg",
+                height=int(height),
+                width=int(width),
+                quality=80,
+                wxyz=tuple(float(x) for x in client.camera.wxyz),
+                position=tuple(float(x) for x in client.camera.position),
+                fov=float(client.camera.fov),
+                render_uuid=render_uuid,
+            )
+        )
         client.flush()
         deadline = time.monotonic() + timeout
         while not got.wait(0.1):

@@ -35,8 +35,15 @@ import viser
 from viser import _messages
 
 __all__ = [
-    "InputGate", "check_value", "on_checked", "parse_number", "parse_vector", "format_number",
-    "NumberField", "VectorField", "MAX_TEXT",
+    "InputGate",
+    "check_value",
+    "on_checked",
+    "parse_number",
+    "parse_vector",
+    "format_number",
+    "NumberField",
+    "VectorField",
+    "MAX_TEXT",
 ]
 
 log = logging.getLogger("continuum.app")
@@ -126,7 +133,7 @@ class InputGate:
         self._forward = server.gui._handle_gui_updates
 
     @classmethod
-    def install(cls, server: viser.ViserServer) -> "InputGate":
+    def install(cls, server: viser.ViserServer) -> InputGate:
         """Put a gate in front of ``server``'s GUI. Raises RuntimeError if this
         viser no longer has the handler it replaces (an upgrade changed it)."""
         gate = cls(server)
@@ -162,12 +169,14 @@ class InputGate:
             first = name not in self._logged
             self._logged.add(name)
         if first:
-            log.warning("GUI value refused for %r (client %s): %s (further refusals of it are not logged)",
-                        name, client_id, exc)
+            log.warning(
+                "GUI value refused for %r (client %s): %s (further refusals of it are not logged)", name, client_id, exc
+            )
         if not isinstance(handle, viser.GuiButtonHandle):
             # the sender's widget shows the refused value: show it the good one again
             self.server._websock_server.queue_message(
-                _messages.GuiUpdateMessage(handle._impl.uuid, {"value": handle.value}))
+                _messages.GuiUpdateMessage(handle._impl.uuid, {"value": handle.value})
+            )
 
 
 def _label(handle) -> str:
@@ -264,9 +273,21 @@ class NumberField:
     the range (the clamp is shown), or refused with a message next to it;
     the last good value stays. Both always show the same value."""
 
-    def __init__(self, gui: viser.GuiApi, label: str, value: float, lo: float, hi: float,
-                 on_change: Callable[[float], None], *, unit: str = "", scale: float = 1.0, log: bool = False,
-                 step: Optional[float] = None, hint: str = ""):
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        label: str,
+        value: float,
+        lo: float,
+        hi: float,
+        on_change: Callable[[float], None],
+        *,
+        unit: str = "",
+        scale: float = 1.0,
+        log: bool = False,
+        step: Optional[float] = None,
+        hint: str = "",
+    ):
         if not (lo < hi) or (log and lo <= 0):
             raise ValueError(f"bad range for {label}: [{lo}, {hi}]")
         self.label, self.unit, self.scale, self.log = label, unit, float(scale), log
@@ -282,12 +303,19 @@ class NumberField:
             self._step = step or (self.hi - self.lo) / 100.0
         shown = f"{label} ({unit})" if unit else label
         with gui.add_form(None) as self.form:
-            self.box = gui.add_text(shown, self.text(), hint=(hint + "; " if hint else "")
-                                    + f"{self._range_text()}; Enter applies")
+            self.box = gui.add_text(
+                shown, self.text(), hint=(hint + "; " if hint else "") + f"{self._range_text()}; Enter applies"
+            )
             self.note = gui.add_markdown("", visible=False)
-        self.track = gui.add_multi_slider("", min=self._t_lo, max=self._t_hi, step=self._step,
-                                          initial_value=(self._position(self.value),), marks=self._marks(),
-                                          hint=("log scale, " if log else "") + self._range_text())
+        self.track = gui.add_multi_slider(
+            "",
+            min=self._t_lo,
+            max=self._t_hi,
+            step=self._step,
+            initial_value=(self._position(self.value),),
+            marks=self._marks(),
+            hint=("log scale, " if log else "") + self._range_text(),
+        )
         self.form.on_submit(lambda event: self.commit(self.box.value))
         on_checked(self.track, self._on_track)
 
@@ -301,10 +329,15 @@ class NumberField:
 
     def _marks(self):
         if not self.log:
-            return ((self._t_lo, format_number(self.lo * self.scale)), (self._t_hi, format_number(self.hi * self.scale)))
+            return (
+                (self._t_lo, format_number(self.lo * self.scale)),
+                (self._t_hi, format_number(self.hi * self.scale)),
+            )
         lo, hi = math.ceil(self._t_lo), math.floor(self._t_hi)
         every = 2 if hi - lo > 5 else 1
-        return tuple((float(e), format_number(10.0 ** e * self.scale)) for e in range(lo, hi + 1) if (e - lo) % every == 0)
+        return tuple(
+            (float(e), format_number(10.0**e * self.scale)) for e in range(lo, hi + 1) if (e - lo) % every == 0
+        )
 
     def _position(self, value: float) -> float:
         if self.log:
@@ -344,7 +377,9 @@ class NumberField:
         self.box.value = self.text()
         self.track.value = (self._position(value),)
         self._on_change(value)
-        self._show_note("" if value == typed else f"clamped to {self.text(value)} ({'max' if value == self.hi else 'min'})")
+        self._show_note(
+            "" if value == typed else f"clamped to {self.text(value)} ({'max' if value == self.hi else 'min'})"
+        )
         return value
 
     def _on_track(self, position: Tuple[float, ...]) -> None:
@@ -353,7 +388,7 @@ class NumberField:
             current = math.log10(self.value) if self.log and self.value > 0 else self.value
             if abs(t - current) <= self._step / 2 + 1e-9:
                 return  # the track sits on the value already (e.g. after set())
-            self.value = self._clamp(10.0 ** t if self.log else t)
+            self.value = self._clamp(10.0**t if self.log else t)
             self._show_note("")
             self.box.value = self.text()
             self._on_change(self.value)
@@ -373,17 +408,30 @@ class VectorField:
     [lo, hi] (display units), applied on Enter through ``on_commit`` with the
     values in stored units (display / ``scale``)."""
 
-    def __init__(self, gui: viser.GuiApi, label: str, value: Sequence[float], lo: float, hi: float,
-                 on_commit: Callable[[Tuple[float, float, float]], None], *, unit: str = "", scale: float = 1.0,
-                 hint: str = ""):
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        label: str,
+        value: Sequence[float],
+        lo: float,
+        hi: float,
+        on_commit: Callable[[Tuple[float, float, float]], None],
+        *,
+        unit: str = "",
+        scale: float = 1.0,
+        hint: str = "",
+    ):
         self.label, self.unit, self.scale, self.lo, self.hi = label, unit, float(scale), float(lo), float(hi)
         self._on_commit = on_commit
         self._lock = threading.Lock()  # commits run on viser's thread pool: one at a time
         self.value = tuple(float(x) for x in value)  # stored units
         with gui.add_form(None) as self.form:
-            self.box = gui.add_text(f"{label} ({unit})" if unit else label, self.text(),
-                                    hint=(hint + "; " if hint else "")
-                                    + f"x, y, z from {format_number(lo)} to {format_number(hi)} {unit}; Enter applies")
+            self.box = gui.add_text(
+                f"{label} ({unit})" if unit else label,
+                self.text(),
+                hint=(hint + "; " if hint else "")
+                + f"x, y, z from {format_number(lo)} to {format_number(hi)} {unit}; Enter applies",
+            )
             self.note = gui.add_markdown("", visible=False)
         self.form.on_submit(lambda event: self.commit(self.box.value))
 

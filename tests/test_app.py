@@ -42,22 +42,33 @@ def wait_for(predicate, timeout=15.0, what="condition"):
 
 
 def ticks_after(app, n=3, timeout=15.0):
-    """Wait until the loop has stepped ``n`` more ticks."""
+    """Wait until the loop thread of a started app has stepped ``n`` more ticks."""
     k = app.ticks
     wait_for(lambda: app.ticks >= k + n, timeout, f"{n} ticks")
 
 
-def iterations_after(app, n=2, timeout=15.0):
-    k = app.loop.iterations
-    wait_for(lambda: app.loop.iterations >= k + n, timeout, f"{n} loop iterations")
+def iterate(app, n=1):
+    """Run ``n`` periods of the loop of an app that was never started (the
+    test's own thread is its loop thread: no race with it)."""
+    for _ in range(n):
+        app.iterate()
+
+
+def new_app(tmp_path, name="obstacle-mid-x", **kw):
+    return App(load_scenario(name), port=free_port(), output_dir=tmp_path / "out", seed=1, **kw)
 
 
 @pytest.fixture
 def app(tmp_path):
-    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path / "out", seed=1)
-    a.start()
+    """The app, serving, but without its loop thread: tests call :func:`iterate`."""
+    a = new_app(tmp_path)
     yield a
     a.stop()
+
+
+def obstacle(app, i):
+    """(position, radius, motion) of the simulation's obstacle ``i``."""
+    return app.sim.obstacle_info()[i]
 
 
 # ---- the loop schedule ---------------------------------------------------------------
@@ -114,21 +125,36 @@ def test_loop_survives_an_exception_in_its_body():
 # ---- the running app -----------------------------------------------------------------------
 
 
-def test_app_serves_locally_and_ticks(app):
-    assert app.host == "127.0.0.1"
-    assert app.url == f"http://127.0.0.1:{app.port}"
-    ticks_after(app, 10)
-    tick = app.last_tick
-    assert tick is not None and np.all(np.isfinite(tick.q_est))
-    # the scene follows the simulation: truth tube around the true backbone
-    v = np.asarray(app.scene.truth.vertices, dtype=float)
-    assert v.shape[1] == 3 and np.all(np.isfinite(v))
-    assert "loop" in app.gui.readouts.content
+def test_app_serves_locally_and_ticks(tmp_path):
+    a = new_app(tmp_path).start()  # the one test of the loop thread driving the app
+    try:
+        assert a.host == "127.0.0.1"
+        assert a.url == f"http://127.0.0.1:{a.port}"
+        ticks_after(a, 10)
+        tick = a.last_tick
+        assert tick is not None and np.all(np.isfinite(tick.q_est))
+        # the scene follows the simulation: truth tube around the true backbone
+        v = np.asarray(a.scene.truth.vertices, dtype=float)
+        assert v.shape[1] == 3 and np.all(np.isfinite(v))
+        wait_for(lambda: "loop" in a.gui.readouts.content, what="the read-outs")
+    finally:
+        a.stop()
+    assert not a.loop.is_alive()
+
+
+def test_an_app_never_started_steps_once_per_iteration(app):
+    assert not app.loop.is_alive()
+    iterate(app, 5)
+    assert app.ticks == 5 and app.sim.k == 5 and app.last_tick.k == 4
+    assert app.gui.readouts.content.startswith("**obstacle-mid-x** · planner `safe` · running")
 
 
 def test_sliders_reach_the_filter_and_the_planner(app):
-    ticks_after(app, 2)
+    from continuum import planning
+
     g = app.gui
+    assert tuple(g.planner.options) == planning.names()
+    iterate(app, 2)
     # what a browser's track move does: a new track position (log10 of the
     # value in m, m² ...), its callback
     g.sliders["Q"].track.value = (-9.0,)
@@ -139,7 +165,7 @@ def test_sliders_reach_the_filter_and_the_planner(app):
     g.sliders["sigma"].track.value = (-3.5,)
     g.dropout.track.value = (0.25,)
     g.planner.value = "paper"
-    iterations_after(app, 3)
+    iterate(app, 1)
     sim = app.sim
     np.testing.assert_allclose(sim.ekf.Q, 1e-9 * np.eye(3), rtol=1e-12)
     np.testing.assert_allclose(sim.ekf.R, 1e-7 * np.eye(3), rtol=1e-12)
@@ -159,9 +185,10 @@ def test_sliders_reach_the_filter_and_the_planner(app):
 
 def test_paper_values_restore_table_one_exactly(app):
     app.set_param(Q=3e-9, R=1e-6, c=0.7, eta=5e-8, rho0=0.02)
-    iterations_after(app, 2)
+    iterate(app, 1)
+    assert app.sim.ekf.Q[0, 0] == 3e-9
     app.paper_values()
-    iterations_after(app, 3)
+    iterate(app, 1)
     sim = app.sim
     assert sim.ekf.Q[0, 0] == PAPER_VALUES["Q"] == 1e-10
     assert sim.ekf.R[0, 0] == 2.5e-7  # not 10**-6.60: the slider keeps the exact value
@@ -172,14 +199,15 @@ def test_paper_values_restore_table_one_exactly(app):
 
 def test_bad_values_are_reported_not_fatal(app):
     app.set_param(planner="warp")
-    iterations_after(app, 3)
+    iterate(app, 1)
     assert "planner" in app.gui.status.content and "warp" in app.gui.status.content
-    ticks_after(app, 3)
-    assert app.loop.is_alive()
+    assert app.controls.settings.planner == app.sim.planner_mode == "safe"  # refused, undone
+    iterate(app, 3)
+    assert app.ticks == 4
 
 
 def test_a_raising_tick_pauses_and_shows_the_error(app, monkeypatch):
-    ticks_after(app, 2)
+    iterate(app, 2)
     real_step = app.sim.step
     calls = {"n": 0}
 
@@ -188,94 +216,105 @@ def test_a_raising_tick_pauses_and_shows_the_error(app, monkeypatch):
         raise NotImplementedError("planner exploded")
 
     monkeypatch.setattr(app.sim, "step", failing_step)
-    wait_for(lambda: app.controls.settings.paused, what="pause after the failed tick")
-    iterations_after(app, 5)
+    iterate(app, 1)
+    assert app.controls.settings.paused
+    iterate(app, 5)
     assert calls["n"] == 1  # paused: no further attempts
-    assert app.loop.is_alive()
     assert app.gui.error.visible and "planner exploded" in app.gui.error.content
     assert app.gui.pause.value is True
     # fixed, un-paused through the GUI: the loop goes on and the error goes away
     monkeypatch.setattr(app.sim, "step", real_step)
     app.gui.pause.value = False
-    ticks_after(app, 3)
-    assert not app.gui.error.visible
+    iterate(app, 3)
+    assert app.ticks == 5 and not app.gui.error.visible
 
 
 def test_pause_and_single_step(app):
+    iterate(app, 1)
     app.gui.pause.value = True
-    iterations_after(app, 3)
+    iterate(app, 1)
     k = app.sim.k
-    iterations_after(app, 5)
+    iterate(app, 5)
     assert app.sim.k == k
     app.step_once()
-    wait_for(lambda: app.sim.k == k + 1, what="one step")
-    iterations_after(app, 5)
+    iterate(app, 1)
+    assert app.sim.k == k + 1
+    iterate(app, 5)
     assert app.sim.k == k + 1
 
 
 def test_reset_draws_a_new_random_initial_estimate(app):
     app.gui.pause.value = True
-    iterations_after(app, 2)
+    iterate(app, 1)
     x_before = app.sim.ekf.x.copy()
     seed_before = app.sim.seed
     app.reset()
-    wait_for(lambda: app.sim.k == 0 and app.sim.seed != seed_before, what="reset")
-    iterations_after(app, 2)
+    iterate(app, 1)
+    assert app.sim.k == 0 and app.sim.seed != seed_before
     assert not np.allclose(app.sim.ekf.x, x_before)
-    assert len(app.scene.obstacles) == len(app.sim.obstacles) == 1
+    assert len(app.scene.obstacles) == len(app.sim.obstacle_info()) == 1
 
 
 def test_obstacles_move_add_and_remove(app):
     uid = app.obstacle_uids[0]
     app.move_obstacle(uid, (0.03, -0.01, 0.06))
-    ticks_after(app, 2)
-    tr = app.sim.obstacles[0]
-    assert tr.motion == "dragged"
-    np.testing.assert_allclose(tr.position, (0.03, -0.01, 0.06))
+    iterate(app, 1)  # the drag is applied, then the tick drawn: the gizmo shows it now
+    position, _, motion = obstacle(app, 0)
+    assert motion == "dragged"
+    np.testing.assert_allclose(position, (0.03, -0.01, 0.06))
     np.testing.assert_allclose(app.scene.obstacles[uid]["gizmo"].position, (0.03, -0.01, 0.06))
 
     app.add_obstacle()
-    wait_for(lambda: len(app.sim.obstacles) == 2, what="added obstacle")
-    iterations_after(app, 2)
+    iterate(app, 1)
+    assert len(app.sim.obstacle_info()) == 2
     new_uid = app.obstacle_uids[1]
     assert new_uid in app.scene.obstacles and app.gui.selected_uid() == new_uid
-    ticks_after(app, 2)
     assert app.last_tick.obstacle_positions.shape == (2, 3)
 
     app.set_obstacle_motion(new_uid, "velocity", (0.0, 0.01, 0.0))
-    ticks_after(app, 2)
-    assert app.sim.obstacles[1].motion == "velocity"
+    iterate(app, 1)
+    assert obstacle(app, 1)[2] == "velocity"
 
     app.remove_obstacle(uid)
-    wait_for(lambda: len(app.sim.obstacles) == 1, what="removed obstacle")
-    iterations_after(app, 2)
+    iterate(app, 1)
+    assert len(app.sim.obstacle_info()) == 1
     assert app.obstacle_uids == [new_uid] and uid not in app.scene.obstacles
 
 
+def test_an_unknown_command_is_reported(app):
+    app.controls.command("warp")
+    iterate(app, 1)
+    assert "warp" in app.gui.status.content and "unknown command" in app.gui.status.content
+    assert app.ticks == 1
+
+
 def test_dragging_the_target_moves_the_plan(app):
-    ticks_after(app, 2)
+    iterate(app, 2)
     app.move_target((0.0, -0.02, 0.09))
-    ticks_after(app, 2)
+    iterate(app, 1)
     np.testing.assert_allclose(app.last_tick.target, (0.0, -0.02, 0.09))
 
 
 def test_loading_a_scenario_restarts_and_shows_it(app):
     app.load_scenario("circle")
-    wait_for(lambda: app.sim.scenario.name == "circle", what="scenario load")
-    iterations_after(app, 2)
-    assert app.sim.obstacles == [] and app.scene.obstacles == {}
+    iterate(app, 1)
+    assert app.sim.scenario.name == "circle"
+    assert app.sim.obstacle_info() == [] and app.scene.obstacles == {}
     assert app.gui.planner.value == app.sim.scenario.planner
-    ticks_after(app, 3)
+    iterate(app, 3)
     assert app.last_tick.obstacle_positions.shape == (0, 3)
 
 
 def test_recording_writes_viser_html_csv_npz(app, tmp_path):
-    ticks_after(app, 2)
+    iterate(app, 2)
     app.start_recording()
-    wait_for(lambda: app.recording, what="recording start")
-    ticks_after(app, 12)
+    iterate(app, 1)
+    assert app.recording
+    iterate(app, 12)
     app.stop_recording()
-    wait_for(lambda: len(app.last_recording) == 4, timeout=60, what="saved recording")
+    iterate(app, 1)
+    assert not app.recording
+    wait_for(lambda: len(app.last_recording) == 4, timeout=60, what="saved recording")  # on its saver thread
     paths = {p.suffix: p for p in app.last_recording}
     assert set(paths) == {".viser", ".html", ".csv", ".npz"}
     for p in paths.values():
@@ -283,7 +322,7 @@ def test_recording_writes_viser_html_csv_npz(app, tmp_path):
     assert "__VISER_EMBED_DATA__" in paths[".html"].read_text()
     data = np.load(paths[".npz"])
     n = len(data["t"])
-    assert n >= 12
+    assert n == 13  # the tick of the start and the 12 after it
     np.testing.assert_allclose(np.diff(data["t"]), app.dt)  # consecutive ticks, none lost
     assert paths[".csv"].read_text().count("\n") >= n
 

@@ -1,7 +1,7 @@
 """Bounded work in the app: recordings (cap, streaming to disk, saved on
 SIGTERM), the obstacle limit and placement, bursts of commands.
 
-Most tests drive ``App._iteration()`` synchronously (no loop thread), so
+Most tests drive ``App.iterate()`` synchronously (no loop thread), so
 they count ticks instead of racing the loop."""
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ PY = sys.executable
 
 
 def make_app(tmp_path, paused=False, **kw) -> App:
-    """An app whose loop thread is not started: the test calls _iteration()."""
+    """An app whose loop thread is not started: the test calls iterate()."""
     return App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path / "out", seed=1,
                paused=paused, **kw)
 
@@ -67,10 +67,10 @@ def test_the_cap_stops_and_saves_a_recording(tmp_path):
     app = make_app(tmp_path, max_record_s=0.1)  # 4 ticks of 25 ms
     try:
         app.start_recording()
-        app._iteration()
+        app.iterate()
         assert app.recording
         for _ in range(10):
-            app._iteration()
+            app.iterate()
         assert not app.recording
         assert "cap" in app.gui.status.content
         wait_for(lambda: len(app.last_recording) == 4, timeout=60, what="the capped recording saved")
@@ -95,7 +95,7 @@ def test_the_panel_shows_duration_and_size(tmp_path):
     try:
         app.start_recording()
         for _ in range(2 * CHUNK_TICKS + 1):
-            app._iteration()
+            app.iterate()
         wait_for(lambda: app._recording.size > 0, what="streamed bytes")
         text = app._readout_text()
         assert "| recording | 4.0 s of at most 10 min 0 s," in text and "MB written" in text
@@ -193,15 +193,15 @@ def test_at_most_64_obstacles_each_placed_clear_of_the_others_and_the_arm(tmp_pa
         n0 = len(app.sim.obstacles)
         for _ in range(MAX_OBSTACLES - n0):
             assert app.add_obstacle() is True
-            app._iteration()
+            app.iterate()
         assert len(app.sim.obstacles) == len(app.obstacle_uids) == MAX_OBSTACLES
         assert app.add_obstacle() is False
         assert f"at most {MAX_OBSTACLES} obstacles" in app.gui.status.content
-        app._iteration()
+        app.iterate()
         assert len(app.sim.obstacles) == MAX_OBSTACLES
         # a command already queued past the limit is refused where the loop applies it
         app.controls.command("add_obstacle", spec=None)
-        app._iteration()
+        app.iterate()
         assert len(app.sim.obstacles) == MAX_OBSTACLES
         assert "add obstacle" in app.gui.status.content
 
@@ -230,7 +230,7 @@ def test_no_free_spot_is_refused_with_a_message(tmp_path, monkeypatch):
         monkeypatch.setattr(application, "NEW_OBSTACLE_SPOTS", np.array([[0.0, 0.0, 0.05]]))
         n = len(app.sim.obstacles)
         app.add_obstacle()
-        app._iteration()
+        app.iterate()
         assert len(app.sim.obstacles) == n
         assert "no free spot for a new obstacle" in app.gui.status.content
     finally:
@@ -248,7 +248,7 @@ def test_a_burst_of_add_clicks_is_bounded_per_tick(tmp_path, caplog):
         assert sum("dropped" in r.getMessage() for r in caplog.records) == 1  # once per burst
         sizes = []
         for _ in range(3):
-            app._iteration()
+            app.iterate()
             sizes.append(len(app.sim.obstacles))
         assert sizes == [n0 + COMMANDS_PER_TICK * (k + 1) for k in range(3)]
     finally:

@@ -1,0 +1,67 @@
+"""What the control panel and the scene's gizmos may ask of the app.
+
+:class:`Actions` lists every method a GUI or gizmo callback calls, and
+nothing else: :func:`app.gui.build_gui` and :class:`app.scene.SceneView` are
+given an ``Actions`` (the :class:`~app.application.App` is one), never the
+app's simulation or its shared snapshot. Each method may be called from
+viser's callback pool at any time; it only records the request, which the
+loop thread applies at its next tick.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Optional, Protocol, Sequence, Tuple
+
+import viser
+
+__all__ = ["Actions"]
+
+
+class Actions(Protocol):
+    """The requests a browser can make (see :class:`~app.application.App` for each)."""
+
+    def set_param(self, **changes) -> object:
+        """Change settings (Q, R, c, eta, rho0, planner, sigma, dropout, paused, show_*)."""
+
+    def paper_values(self) -> None:
+        """Restore Table I."""
+
+    def step_once(self) -> None:
+        """Pause and advance exactly one tick."""
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        """Restart at t = 0 with a new random initial estimate."""
+
+    def load_scenario(self, name: str) -> bool:
+        """Restart with the Scenario menu's entry ``name``."""
+
+    def add_obstacle(self) -> bool:
+        """Add an obstacle at a free spot."""
+
+    def remove_obstacle(self, uid: int) -> None:
+        """Remove obstacle ``uid``."""
+
+    def set_obstacle_motion(self, uid: int, motion: str, velocity: Optional[Sequence[float]] = None) -> None:
+        """'scripted', 'velocity' (with ``velocity`` m/s) or 'dragged' (held)."""
+
+    def move_obstacle(self, uid: int, position: Sequence[float]) -> None:
+        """Hold obstacle ``uid`` at ``position`` (m)."""
+
+    def drag_obstacle(self, uid: int, position: Sequence[float], phase: str) -> None:
+        """A drag of obstacle ``uid``'s gizmo (``phase``: start, update, end)."""
+
+    def drag_target(self, position: Sequence[float], phase: str) -> None:
+        """A drag of the target gizmo (``phase``: start, update, end)."""
+
+    def obstacle_position(self, uid: int) -> Optional[Tuple[float, float, float]]:
+        """Where obstacle ``uid`` was drawn last (None if unknown)."""
+
+    def start_recording(self) -> None:
+        """Start recording the session."""
+
+    def stop_recording(self) -> None:
+        """Stop and save the recording in progress."""
+
+    def screenshot_for(self, client: viser.ClientHandle) -> Optional[threading.Thread]:
+        """Render ``client``'s view to a PNG on a thread of its own."""

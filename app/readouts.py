@@ -1,0 +1,172 @@
+"""What the Read-outs folder and the plots show: pure functions of a tick and
+the numbers beside it (loop rate, tick times, collisions, obstacles, the
+recording), returning markdown or plot series. No server is needed to call
+them (tests/test_readouts.py pins their text)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Optional, Sequence, Tuple
+
+import numpy as np
+
+from continuum import viz
+
+__all__ = [
+    "LoopNumbers",
+    "RecordingNumbers",
+    "HistoryRow",
+    "duration",
+    "header",
+    "loop_rows",
+    "tick_rows",
+    "obstacle_rows",
+    "recording_row",
+    "readout_markdown",
+    "history_row",
+    "plot_series",
+]
+
+#: A dash for a value a tick does not have (no NIS yet, no obstacle).
+NONE = "–"
+
+
+class LoopNumbers(NamedTuple):
+    """The loop's own figures: measured rate and its target (Hz), mean step
+    and scene times (ms), the worst iteration (ms), late ticks so far."""
+
+    rate_hz: float
+    target_hz: float
+    step_ms: float
+    scene_ms: float
+    worst_ms: float
+    late_ticks: int
+
+
+class RecordingNumbers(NamedTuple):
+    """A recording in progress: simulated seconds so far, its cap (s), bytes written."""
+
+    duration_s: float
+    max_s: float
+    size_bytes: int
+
+
+class HistoryRow(NamedTuple):
+    """One tick as the plots keep it: t (s), tip error (mm), clearance (mm,
+    NaN without obstacles), tendon lengths true and estimated (mm)."""
+
+    t: float
+    tip_error_mm: float
+    clearance_mm: float
+    q_true_mm: Tuple[float, ...]
+    q_est_mm: Tuple[float, ...]
+
+
+def duration(seconds: float) -> str:
+    """``42.0 s`` below a minute, else ``10 min 0 s``."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, rest = divmod(int(round(seconds)), 60)
+    return f"{minutes} min {rest} s"
+
+
+def _mm_list(values, fmt: str = ".2f") -> str:
+    return ", ".join(f"{1000 * x:{fmt}}" for x in values)
+
+
+def header(scenario_name: str, planner: str, paused: bool) -> str:
+    """The first line: scenario, planner, running or paused."""
+    return f"**{scenario_name}** · planner `{planner}` · {'paused' if paused else 'running'}"
+
+
+def loop_rows(loop: LoopNumbers) -> Sequence[str]:
+    """The table's head and the loop's rows."""
+    return (
+        "| | |",
+        "|---|---|",
+        f"| loop | {loop.rate_hz:.1f} Hz (target {loop.target_hz:.0f}) |",
+        f"| tick time | step {loop.step_ms:.2f} ms, scene {loop.scene_ms:.2f} ms, worst {loop.worst_ms:.1f} ms |",
+        f"| late ticks | {loop.late_ticks} |",
+    )
+
+
+def tick_rows(tick, collision_ticks: int) -> Sequence[str]:
+    """The rows of one tick: time, estimation error, NIS, clearance,
+    collisions (``collision_ticks`` since the last restart), observability,
+    tendons, speeds, planner status."""
+    nis = NONE if tick.windowed_nis is None else f"{tick.windowed_nis:.2f}"
+    clear = NONE if tick.clearance_true is None else f"{1000 * tick.clearance_true:.1f} mm"
+    tip_error = f"{1000 * viz.tip_error(tick):.3f} mm (σ {1000 * tick.tip_sigma:.3f} mm)"
+    return (
+        f"| t | {tick.t:.2f} s |",
+        f"| tip estimation error | {tip_error} |",
+        f"| NIS (windowed) | {nis} {'· converged' if tick.converged else '· not converged'} |",
+        f"| clearance | {clear} |",
+        f"| collisions | {'**NOW** · ' if tick.collision else ''}{collision_ticks} ticks |",
+        f"| observability cond | {tick.observability_cond:.1f} |",
+        f"| tendons true (mm) | {_mm_list(tick.q_true)} |",
+        f"| tendons est. (mm) | {_mm_list(tick.q_est)} |",
+        f"| speeds (mm/s) | {_mm_list(tick.u, '+.2f')}{' (saturated)' if tick.saturated else ''} |",
+        f"| planner | {tick.plan.status} |",
+    )
+
+
+def obstacle_rows(uids: Sequence[int], info) -> Sequence[str]:
+    """One row per obstacle: its uid, motion and position (mm); ``info`` as
+    :meth:`continuum.simulation.Simulation.obstacle_info` gives it."""
+    return tuple(
+        f"| obstacle {uid} | {motion}, ({_mm_list(position, '.0f')}) mm |"
+        for uid, (position, _, motion) in zip(uids, info, strict=False)
+    )
+
+
+def recording_row(rec: RecordingNumbers) -> str:
+    return (
+        f"| recording | {duration(rec.duration_s)} of at most {duration(rec.max_s)}, "
+        f"{rec.size_bytes / 1e6:.1f} MB written |"
+    )
+
+
+def readout_markdown(
+    head: str,
+    loop: LoopNumbers,
+    tick=None,
+    collision_ticks: int = 0,
+    obstacles: Sequence[str] = (),
+    recording: Optional[RecordingNumbers] = None,
+) -> str:
+    """The whole Read-outs text: ``head`` (:func:`header`), a blank line, one
+    table of the loop's rows, the tick's (if any), ``obstacles`` (rows from
+    :func:`obstacle_rows`) and the recording's (if one is in progress)."""
+    lines = [head, "", *loop_rows(loop)]
+    if tick is not None:
+        lines += [*tick_rows(tick, collision_ticks), *obstacles]
+    if recording is not None:
+        lines.append(recording_row(recording))
+    return "\n".join(lines)
+
+
+def history_row(tick) -> HistoryRow:
+    """What the plots keep of one tick."""
+    return HistoryRow(
+        float(tick.t),
+        1000.0 * viz.tip_error(tick),
+        np.nan if tick.clearance_true is None else 1000.0 * tick.clearance_true,
+        tuple(1000.0 * np.asarray(tick.q_true, dtype=float)),
+        tuple(1000.0 * np.asarray(tick.q_est, dtype=float)),
+    )
+
+
+def plot_series(rows: Sequence[HistoryRow], every: int = 4):
+    """Every ``every``-th row as the plots take them: (t, tip error,
+    clearance, tendons true (3 arrays), tendons estimated (3 arrays))."""
+    h = list(rows)[::every]
+    t = np.array([r.t for r in h])
+    q_true = np.array([r.q_true_mm for r in h]).T
+    q_est = np.array([r.q_est_mm for r in h]).T
+    return (
+        t,
+        np.array([r.tip_error_mm for r in h]),
+        np.array([r.clearance_mm for r in h]),
+        tuple(q_true),
+        tuple(q_est),
+    )
