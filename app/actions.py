@@ -11,9 +11,13 @@ loop thread applies at its next tick.
 from __future__ import annotations
 
 import threading
-from typing import Optional, Protocol, Sequence, Tuple
+from typing import Optional, Protocol, Sequence, Tuple, Union
 
+import numpy as np
 import viser
+
+#: A position (m) as a gizmo or a text box gives it.
+Point = Union[Sequence[float], np.ndarray]
 
 __all__ = ["Actions"]
 
@@ -45,13 +49,13 @@ class Actions(Protocol):
     def set_obstacle_motion(self, uid: int, motion: str, velocity: Optional[Sequence[float]] = None) -> None:
         """'scripted', 'velocity' (with ``velocity`` m/s) or 'dragged' (held)."""
 
-    def move_obstacle(self, uid: int, position: Sequence[float]) -> None:
+    def move_obstacle(self, uid: int, position: Point) -> None:
         """Hold obstacle ``uid`` at ``position`` (m)."""
 
-    def drag_obstacle(self, uid: int, position: Sequence[float], phase: str) -> None:
+    def drag_obstacle(self, uid: int, position: Point, phase: str) -> None:
         """A drag of obstacle ``uid``'s gizmo (``phase``: start, update, end)."""
 
-    def drag_target(self, position: Sequence[float], phase: str) -> None:
+    def drag_target(self, position: Point, phase: str) -> None:
         """A drag of the target gizmo (``phase``: start, update, end)."""
 
     def obstacle_position(self, uid: int) -> Optional[Tuple[float, float, float]]:

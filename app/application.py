@@ -28,7 +28,7 @@ import time
 import traceback
 from collections import deque
 from pathlib import Path
-from typing import Callable, Dict, List, Mapping, Optional, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional, Union
 
 import numpy as np
 import viser
@@ -370,7 +370,7 @@ class App:
             (("planner",), "planner", lambda planner: sim.set_planner(planner)),
             (("sigma", "dropout"), "sensor", sim.set_sensor),
         )
-        refused: Dict[str, object] = {}
+        refused: Dict[str, Any] = {}
         for keys, where, setter in groups:
             changes = {k: getattr(s, k) for k in keys if not _same(getattr(s, k), getattr(a, k))}
             if not changes:
@@ -389,7 +389,7 @@ class App:
             self.gui.show_error(None)
         self._applied = s
 
-    def _show_refused(self, good: Dict[str, object]) -> None:
+    def _show_refused(self, good: Dict[str, Any]) -> None:
         """Show the values that stay in force after a refused change."""
         for key, value in good.items():
             if key in self.gui.sliders:
@@ -523,7 +523,8 @@ class App:
         )
         if i is None:
             raise ValueError("no free spot for a new obstacle near the arm; move or remove one first")
-        return dataclasses.replace(NEW_OBSTACLE, position=tuple(float(x) for x in NEW_OBSTACLE_SPOTS[i]))
+        x, y, z = (float(c) for c in NEW_OBSTACLE_SPOTS[i])
+        return dataclasses.replace(NEW_OBSTACLE, position=(x, y, z))
 
     def _finish_recording(self, why: str) -> None:
         """End the recording in progress (if any) and save it on a saver thread."""

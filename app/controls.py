@@ -13,7 +13,7 @@ import logging
 import threading
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, Optional, Tuple, cast
 
 from continuum.params import PAPER_TABLE_I, Scenario
 
@@ -46,6 +46,11 @@ def _scalar(cov) -> float:
     if isinstance(cov, (int, float)):
         return float(cov)
     return float(cov[0][0])
+
+
+def _point(position) -> Tuple[float, float, float]:
+    """A dragged position as floats (its length is checked by the simulation)."""
+    return cast(Tuple[float, float, float], tuple(float(x) for x in position))
 
 
 @dataclass(frozen=True)
@@ -147,12 +152,12 @@ class Controls:
     def drag_obstacle(self, uid: int, position, phase: str = "update") -> None:
         self._drag(f"obstacle/{uid}", phase)
         with self._lock:
-            self._obstacle_poses[uid] = tuple(float(x) for x in position)
+            self._obstacle_poses[uid] = _point(position)
 
     def drag_target(self, position, phase: str = "update") -> None:
         self._drag("target", phase)
         with self._lock:
-            self._target_pose = tuple(float(x) for x in position)
+            self._target_pose = _point(position)
 
     def _drag(self, name: str, phase: str) -> None:
         # counts, so that two browsers dragging the same gizmo both hold it

@@ -23,7 +23,7 @@ from continuum import planning
 
 from .actions import Actions
 from .controls import Settings
-from .widgets import InputGate, NumberField, VectorField, on_checked
+from .widgets import InputGate, NumberField, VectorField, on_checked, set_value
 
 __all__ = ["Gui", "build_gui", "NUMBER_FIELDS", "POSITION_RANGE_MM", "VELOCITY_RANGE_MM_S"]
 
@@ -101,15 +101,15 @@ class Gui:
         for key in NUMBER_FIELDS:
             self.sliders[key].set(getattr(settings, key))
         if settings.planner in self.planner.options:
-            self.planner.value = settings.planner
-        self.pause.value = bool(settings.paused)
+            set_value(self.planner, settings.planner)
+        set_value(self.pause, bool(settings.paused))
 
     def sync_obstacles(self, uids: Sequence[int], selected: Optional[int]) -> None:
         options = tuple(f"obstacle {u}" for u in uids) or ("(none)",)
         self.obstacle.options = options
         want = f"obstacle {selected}" if selected is not None else options[0]
         if want in options:
-            self.obstacle.value = want
+            set_value(self.obstacle, want)
         has = bool(uids)
         for h in (self.velocity, self.position, self.remove_obstacle):
             h.disabled = not has
@@ -119,12 +119,12 @@ class Gui:
         return _selected_uid(self.obstacle)
 
     def show_paused(self, paused: bool) -> None:
-        self.pause.value = bool(paused)  # type: ignore[misc]  # viser's stubs declare .value read-only; it has a setter
+        set_value(self.pause, bool(paused))
 
     def show_planner(self, name: str) -> None:
         """Show the planner in force (after a refused change)."""
         if name in self.planner.options:
-            self.planner.value = name  # type: ignore[misc]  # (as in show_paused)
+            set_value(self.planner, name)
 
     def show_error(self, text: Optional[str]) -> None:
         self.error.content = text or ""
@@ -169,7 +169,20 @@ def _plot(gui: viser.GuiApi, title: str, series: Sequence[uplot.Series], n_y: in
 
 def _on_click(button: viser.GuiButtonHandle, action: Callable[[], object]) -> None:
     """Call ``action()`` on each click of ``button``."""
-    button.on_click(lambda event: action())
+
+    def clicked(event) -> None:
+        action()
+
+    button.on_click(clicked)
+
+
+def _setter(actions: Actions, key: str) -> Callable[[Any], None]:
+    """A callback setting the parameter ``key`` to the value it is given."""
+
+    def set_param(value) -> None:
+        actions.set_param(**{key: value})
+
+    return set_param
 
 
 def _run_folder(
@@ -188,11 +201,11 @@ def _run_folder(
         h["record"] = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red")
         h["stop"] = gui.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP, disabled=True)
         h["status"] = gui.add_markdown("")
-    on_checked(h["pause"], lambda v: actions.set_param(paused=v))
+    on_checked(h["pause"], _setter(actions, "paused"))
     _on_click(h["step"], actions.step_once)
     _on_click(h["reset"], actions.reset)
     on_checked(h["scenario"], actions.load_scenario, clients_only=True)  # not when the server shows the loaded one
-    on_checked(h["planner"], lambda v: actions.set_param(planner=v))
+    on_checked(h["planner"], _setter(actions, "planner"))
 
     @h["screenshot"].on_click
     def _(event) -> None:  # viser runs this on its thread pool, never on the loop thread
@@ -218,10 +231,7 @@ SENSOR_HINTS = {"sigma": "simulated tracker noise std", "dropout": "probability 
 
 def _fields(gui: viser.GuiApi, actions: Actions, s: Settings, hints: Mapping[str, str]) -> Dict[str, NumberField]:
     """One number field per key of ``hints``, each setting its own parameter."""
-    return {
-        key: _field(gui, key, getattr(s, key), lambda v, key=key: actions.set_param(**{key: v}), hint)
-        for key, hint in hints.items()
-    }
+    return {key: _field(gui, key, getattr(s, key), _setter(actions, key), hint) for key, hint in hints.items()}
 
 
 def _gains_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, Any]:
@@ -304,16 +314,16 @@ def _obstacles_folder(gui: viser.GuiApi, actions: Actions) -> Dict[str, Any]:
 VIEW_CHECKBOXES = {"show_tendons": "Tendons", "show_arrows": "Velocity arrows", "show_shells": "rho0 shells"}
 
 
-def _view_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, viser.GuiCheckboxHandle]:
+def _view_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, Any]:
     """View (closed at first): what the scene draws."""
     with gui.add_folder("View", expand_by_default=False):
         boxes = {key: gui.add_checkbox(label, initial_value=getattr(s, key)) for key, label in VIEW_CHECKBOXES.items()}
     for key, handle in boxes.items():
-        on_checked(handle, lambda v, key=key: actions.set_param(**{key: v}))
+        on_checked(handle, _setter(actions, key))
     return boxes
 
 
-def _plots_folder(gui: viser.GuiApi) -> Dict[str, viser.GuiUplotHandle]:
+def _plots_folder(gui: viser.GuiApi) -> Dict[str, Any]:
     """Plots (last 20 s): tip error, clearance, tendon lengths."""
     colours = ("#d62728", "#2ca02c", "#1f77b4")
     true = tuple(uplot.Series(label=f"l{i + 1}", stroke=colours[i], width=1.5) for i in range(3))

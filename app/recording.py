@@ -31,7 +31,7 @@ import math
 import queue
 import threading
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import viser
@@ -173,6 +173,7 @@ class SeriesWriter:
         """The header for the most obstacles seen, then each chunk's rows:
         copied as they are, or padded with absent obstacles."""
         m = max(c[1] for c in self._chunks)
+        assert self._names is not None  # set by the first chunk
         header = list(self._names) + [f"obstacle_{j + 1}_{f}" for j in range(m) for f in _OBSTACLE_FIELDS]
         with self.csv_part.open("rb") as src, self.csv_path.open("wb") as dst:
             dst.write((",".join(header) + "\n").encode("utf-8"))
@@ -199,7 +200,8 @@ class SeriesWriter:
                         width[1] = (0, m - k)
                         a = np.pad(a, width)
                     parts[name].append(a)
-        np.savez(self.npz_path, **{name: np.concatenate(chunks) for name, chunks in parts.items()})
+        arrays: Dict[str, Any] = {name: np.concatenate(chunks) for name, chunks in parts.items()}
+        np.savez(self.npz_path, **arrays)
 
 
 class Recording:

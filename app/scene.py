@@ -12,7 +12,7 @@ callbacks only call an :class:`~app.actions.Actions`.
 from __future__ import annotations
 
 from collections import deque
-from typing import Dict, Optional, Sequence
+from typing import Any, Dict, Optional, Sequence, Tuple, cast
 
 import numpy as np
 import viser
@@ -38,7 +38,7 @@ V_REP = (220, 40, 40)
 TENDON = (40, 40, 40)
 
 #: A view of the 10 cm arm, its target and an obstacle crossing its middle.
-INITIAL_CAMERA = {
+INITIAL_CAMERA: Dict[str, Any] = {
     "position": (0.100, -0.240, 0.115),
     "look_at": (0.025, 0.0, 0.050),
     "up": (0.0, 0.0, 1.0),
@@ -52,6 +52,11 @@ TRAIL = 30  # measured tips kept in the trail
 ARROW_SCALE = 4.0  # s: a 5 mm/s velocity is a 2 cm arrow
 ARROW_MAX = 0.05  # m
 GIZMO_SCALE = 0.025
+
+
+def _point(p) -> Tuple[float, float, float]:
+    """A position as viser takes it: a tuple of three floats."""
+    return cast(Tuple[float, float, float], tuple(float(x) for x in p))
 
 
 class SceneView:
@@ -109,7 +114,7 @@ class SceneView:
             "/robot/truth/tendons", self._tendon_segments(q0), TENDON, thickness=1.5, thickness_units="screen"
         )
         self._n_psp = -1
-        self.psp = None
+        self.psp: Optional[viser.LineSegmentsHandle] = None
         self._psp_colors_key = None
         self._ensure_psp(n_psp)
         self.meas = scene.add_point_cloud(
@@ -194,7 +199,7 @@ class SceneView:
             def _(event: viser.TransformControlsEvent) -> None:
                 actions.drag_target(event.target.position, event.phase)
         else:
-            self.target.position = tuple(position)
+            self.target.position = _point(position)
         self.target.visible = visible
 
     def set_obstacles(self, uids: Sequence[int], positions, radii) -> None:
@@ -214,7 +219,7 @@ class SceneView:
                 disable_rotations=True,
                 depth_test=False,
                 opacity=0.8,
-                position=tuple(float(x) for x in p),
+                position=_point(p),
             )
             sphere = scene.add_icosphere(
                 f"/obstacles/{uid}/sphere",
@@ -257,6 +262,7 @@ class SceneView:
         if len(psp_xi):
             centres = tick.plan.psp_points
             normals = kinematics.tangent(tick.q_est, psp_xi, d)
+            assert self.psp is not None  # made by _ensure_psp
             self.psp.points = viz.rings(centres, normals, robot.radius * GHOST_SCALE * 1.08)
             key = tick.plan.active_psp
             if key != self._psp_colors_key:
@@ -289,14 +295,14 @@ class SceneView:
         if self.target is not None:
             self.target.visible = tick.target is not None
             if tick.target is not None and "target" not in dragging:
-                self.target.position = tuple(float(x) for x in tick.target)
+                self.target.position = _point(tick.target)
         hit = viz.colliding_obstacles(tick, robot) if tick.collision else np.zeros(len(uids), bool)
         for uid, p, r, h in zip(uids, tick.obstacle_positions, tick.obstacle_radii, hit, strict=False):
             node = self.obstacles.get(uid)
             if node is None:
                 continue
             if f"obstacle/{uid}" not in dragging:
-                self._assign(node, "gizmo", "position", tuple(float(x) for x in p))
+                self._assign(node, "gizmo", "position", _point(p))
             self._assign(node, "sphere", "radius", float(r))
             self._assign(node, "sphere", "color", OBSTACLE_HIT if h else OBSTACLE)
             self._assign(node, "shell", "visible", bool(settings.show_shells))

@@ -38,7 +38,7 @@ import struct
 import threading
 import time
 import uuid
-from typing import Callable, Optional, Set, Tuple
+from typing import Any, Callable, Optional, Set, Tuple, cast
 from urllib.parse import parse_qs, urlsplit
 
 __all__ = [
@@ -143,7 +143,7 @@ class ConnectionGuard:
         except ValueError:
             return False
 
-    def _has_token(self, request) -> bool:
+    def _has_token(self, request, token: str) -> bool:
         """The token is in the query (``?token=``) or in this port's cookie."""
         query = parse_qs(urlsplit(request.path).query)
         given = list(query.get("token", []))
@@ -154,7 +154,7 @@ class ConnectionGuard:
                 continue
             if self.cookie_name in jar:
                 given.append(jar[self.cookie_name].value)
-        return any(secrets.compare_digest(g.encode(), self.token.encode()) for g in given)
+        return any(secrets.compare_digest(g.encode(), token.encode()) for g in given)
 
     def refusal(self, request) -> Optional[str]:
         """Why ``request`` (a websockets ``Request``) is refused, or None if it may pass."""
@@ -163,7 +163,7 @@ class ConnectionGuard:
         if "websocket" in request.headers.get("Upgrade", "").lower():
             if not self._origin_allowed(request.headers.get("Origin"), request.headers.get("Host")):
                 return f"websocket from a foreign origin ({repr(request.headers.get('Origin'))[:100]})"
-        if self.token is not None and not self._has_token(request):
+        if self.token is not None and not self._has_token(request, self.token):
             return "no valid token (open the URL with ?token=... that the app printed)"
         return None
 
@@ -213,11 +213,12 @@ def guarded_viser_server(guard: ConnectionGuard, **kwargs):
                 installed.append(True)
             return original(handler, *args, process_request=process_request, **kw)
 
-        ws_server.serve = serve
+        # websockets declares serve a class: for this construction a function stands in for it
+        ws_server.serve = serve  # type: ignore[misc,assignment]
         try:
             server = viser.ViserServer(**kwargs)
         finally:
-            ws_server.serve = original
+            ws_server.serve = original  # type: ignore[misc]
     if not installed:
         server.stop()
         raise RuntimeError(
@@ -320,8 +321,8 @@ def request_render(
                 height=int(height),
                 width=int(width),
                 quality=80,
-                wxyz=tuple(float(x) for x in client.camera.wxyz),
-                position=tuple(float(x) for x in client.camera.position),
+                wxyz=cast(Any, tuple(float(x) for x in client.camera.wxyz)),
+                position=cast(Any, tuple(float(x) for x in client.camera.position)),
                 fov=float(client.camera.fov),
                 render_uuid=render_uuid,
             )

@@ -38,6 +38,7 @@ __all__ = [
     "InputGate",
     "check_value",
     "on_checked",
+    "set_value",
     "parse_number",
     "parse_vector",
     "format_number",
@@ -186,7 +187,7 @@ def _label(handle) -> str:
         return type(handle).__name__
 
 
-def on_checked(handle, action: Callable[[Any], None], *, clients_only: bool = False) -> None:
+def on_checked(handle, action: Callable[[Any], object], *, clients_only: bool = False) -> None:
     """Call ``action(value)`` after each update of ``handle`` whose value
     passes :func:`check_value` (anything else is logged and ignored);
     with ``clients_only``, only after updates from a browser (not when the
@@ -204,6 +205,14 @@ def on_checked(handle, action: Callable[[Any], None], *, clients_only: bool = Fa
 
     register = getattr(handle, "on_update", None) or handle.on_click
     register(cb)
+
+
+def set_value(handle: Any, value: Any) -> None:
+    """Set a GUI element's value from the server: viser sends it to every
+    browser and runs the element's update callbacks (synchronously). viser's
+    type annotations declare ``value`` read-only on some elements although
+    it has a setter, so the app sets values through this one function."""
+    handle.value = value
 
 
 # ---- typed numbers -------------------------------------------------------------------------
@@ -316,7 +325,7 @@ class NumberField:
             marks=self._marks(),
             hint=("log scale, " if log else "") + self._range_text(),
         )
-        self.form.on_submit(lambda event: self.commit(self.box.value))
+        self.form.on_submit(self._submit)
         on_checked(self.track, self._on_track)
 
     # ---- display ----------------------------------------------------------------------------
@@ -354,6 +363,10 @@ class NumberField:
         self.note.visible = bool(text)
 
     # ---- changes ----------------------------------------------------------------------------
+    def _submit(self, event) -> None:
+        """The form's Enter: commit the box's text."""
+        self.commit(self.box.value)
+
     def commit(self, text: str) -> Optional[float]:
         """Apply a typed text (the box's Enter): the value applied, or None
         if the text was refused (the message is shown next to the box). The
@@ -369,13 +382,13 @@ class NumberField:
         try:
             typed = parse_number(text, self.unit) / self.scale
         except ValueError as exc:
-            self.box.value = self.text()
+            set_value(self.box, self.text())
             self._show_note(f"⚠ {exc}; kept {self.text()}")
             return None
         value = self._clamp(typed)
         self.value = value
-        self.box.value = self.text()
-        self.track.value = (self._position(value),)
+        set_value(self.box, self.text())
+        set_value(self.track, (self._position(value),))
         self._on_change(value)
         self._show_note(
             "" if value == typed else f"clamped to {self.text(value)} ({'max' if value == self.hi else 'min'})"
@@ -390,7 +403,7 @@ class NumberField:
                 return  # the track sits on the value already (e.g. after set())
             self.value = self._clamp(10.0**t if self.log else t)
             self._show_note("")
-            self.box.value = self.text()
+            set_value(self.box, self.text())
             self._on_change(self.value)
 
     def set(self, value: float) -> None:
@@ -399,8 +412,8 @@ class NumberField:
         with self._lock:
             self.value = float(value)
             self._show_note("")
-            self.box.value = self.text()
-            self.track.value = (self._position(self.value),)
+            set_value(self.box, self.text())
+            set_value(self.track, (self._position(self.value),))
 
 
 class VectorField:
@@ -415,7 +428,7 @@ class VectorField:
         value: Sequence[float],
         lo: float,
         hi: float,
-        on_commit: Callable[[Tuple[float, float, float]], None],
+        on_commit: Callable[[Tuple[float, ...]], object],
         *,
         unit: str = "",
         scale: float = 1.0,
@@ -433,7 +446,7 @@ class VectorField:
                 + f"x, y, z from {format_number(lo)} to {format_number(hi)} {unit}; Enter applies",
             )
             self.note = gui.add_markdown("", visible=False)
-        self.form.on_submit(lambda event: self.commit(self.box.value))
+        self.form.on_submit(self._submit)
 
     def text(self, value: Optional[Sequence[float]] = None) -> str:
         v = self.value if value is None else value
@@ -443,13 +456,17 @@ class VectorField:
         self.note.content = text
         self.note.visible = bool(text)
 
-    def commit(self, text: str) -> Optional[Tuple[float, float, float]]:
+    def _submit(self, event) -> None:
+        """The form's Enter: commit the box's text."""
+        self.commit(self.box.value)
+
+    def commit(self, text: str) -> Optional[Tuple[float, ...]]:
         """Apply a typed text: the value applied (stored units) or None if
         refused. The text shown for the current value applies it exactly."""
         with self._lock:
             return self._commit(text)
 
-    def _commit(self, text: str) -> Optional[Tuple[float, float, float]]:
+    def _commit(self, text: str) -> Optional[Tuple[float, ...]]:
         if isinstance(text, str) and text.strip() == self.text():
             self._show_note("")
             self._on_commit(self.value)
@@ -457,13 +474,13 @@ class VectorField:
         try:
             typed = parse_vector(text, 3, self.unit)
         except ValueError as exc:
-            self.box.value = self.text()
+            set_value(self.box, self.text())
             self._show_note(f"⚠ {exc}; kept {self.text()}")
             return None
         shown = tuple(min(max(x, self.lo), self.hi) for x in typed)
         value = tuple(x / self.scale for x in shown)
         self.value = value
-        self.box.value = self.text()
+        set_value(self.box, self.text())
         self._on_commit(value)
         self._show_note("" if shown == typed else f"clamped to {self.text()}")
         return value
@@ -472,7 +489,7 @@ class VectorField:
         """Show a value the server chose (the selected obstacle's position)."""
         self.value = tuple(float(x) for x in value)
         self._show_note("")
-        self.box.value = self.text()
+        set_value(self.box, self.text())
 
     @property
     def disabled(self) -> bool:
