@@ -59,6 +59,33 @@ def _point(p) -> Tuple[float, float, float]:
     return cast(Tuple[float, float, float], tuple(float(x) for x in p))
 
 
+def _set_up_view(server: viser.ViserServer) -> None:
+    """+z up, the initial camera, the floor grid and the base frame."""
+    scene = server.scene
+    scene.set_up_direction("+z")
+    scene.world_axes.visible = False
+    camera = server.initial_camera
+    camera.position = INITIAL_CAMERA["position"]
+    camera.look_at = INITIAL_CAMERA["look_at"]
+    camera.up = INITIAL_CAMERA["up"]
+    camera.fov = INITIAL_CAMERA["fov"]
+    camera.near = 0.002
+    camera.far = 20.0
+    scene.add_grid(
+        "/grid", width=0.3, height=0.3, cell_size=0.01, section_size=0.05, cell_color=(215, 215, 215),
+        section_color=(160, 160, 160), shadow_opacity=0.0,
+    )  # fmt: skip
+    scene.add_frame("/base", axes_length=0.025, axes_radius=0.0012, origin_radius=0.0025)
+
+
+def _arrow(scene: viser.SceneApi, name: str, color) -> viser.ArrowsHandle:
+    """A hidden velocity arrow (shown and placed by :meth:`SceneView.update`)."""
+    return scene.add_arrows(
+        name, np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]], color, shaft_radius=0.0012, head_radius=0.0028,
+        head_length=0.006, visible=False,
+    )  # fmt: skip
+
+
 class SceneView:
     """Owns every scene node of the app."""
 
@@ -67,49 +94,19 @@ class SceneView:
         self.server = server
         self.actions = actions
         self.robot = robot
+        _set_up_view(server)
         scene = server.scene
-        scene.set_up_direction("+z")
-        scene.world_axes.visible = False
-        server.initial_camera.position = INITIAL_CAMERA["position"]
-        server.initial_camera.look_at = INITIAL_CAMERA["look_at"]
-        server.initial_camera.up = INITIAL_CAMERA["up"]
-        server.initial_camera.fov = INITIAL_CAMERA["fov"]
-        server.initial_camera.near = 0.002
-        server.initial_camera.far = 20.0
-
-        scene.add_grid(
-            "/grid",
-            width=0.3,
-            height=0.3,
-            cell_size=0.01,
-            section_size=0.05,
-            cell_color=(215, 215, 215),
-            section_color=(160, 160, 160),
-            shadow_opacity=0.0,
-        )
-        scene.add_frame("/base", axes_length=0.025, axes_radius=0.0012, origin_radius=0.0025)
-
         q0 = np.asarray(robot.q0, dtype=float)
         pts = viz.backbone_points(q0, robot.d, N_POINTS)
         self._faces = viz.tube_faces(N_POINTS, N_SIDES)
         self.truth = scene.add_mesh_simple(
-            "/robot/truth",
-            viz.tube_vertices(pts, robot.radius, N_SIDES),
-            self._faces,
-            color=TRUTH,
-            cast_shadow=False,
-            receive_shadow=False,
-        )
+            "/robot/truth", viz.tube_vertices(pts, robot.radius, N_SIDES), self._faces, color=TRUTH,
+            cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
         self.ghost = scene.add_mesh_simple(
-            "/robot/estimate",
-            viz.tube_vertices(pts, robot.radius * GHOST_SCALE, N_SIDES),
-            self._faces,
-            color=GHOST,
-            opacity=0.35,
-            side="double",
-            cast_shadow=False,
-            receive_shadow=False,
-        )
+            "/robot/estimate", viz.tube_vertices(pts, robot.radius * GHOST_SCALE, N_SIDES), self._faces,
+            color=GHOST, opacity=0.35, side="double", cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
         self.tendons = scene.add_line_segments(
             "/robot/truth/tendons", self._tendon_segments(q0), TENDON, thickness=1.5, thickness_units="screen"
         )
@@ -124,25 +121,8 @@ class SceneView:
             "/sensor/trail", np.zeros((1, 3)), MEAS, point_size=0.0015, point_shape="circle", precision="float32"
         )
         self._trail: deque = deque(maxlen=TRAIL)
-        self.v_att = scene.add_arrows(
-            "/robot/estimate/v_att",
-            np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]],
-            V_ATT,
-            shaft_radius=0.0012,
-            head_radius=0.0028,
-            head_length=0.006,
-            visible=False,
-        )
-        self.v_rep = scene.add_arrows(
-            "/robot/estimate/v_rep",
-            np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]],
-            V_REP,
-            shaft_radius=0.0012,
-            head_radius=0.0028,
-            head_length=0.006,
-            visible=False,
-        )
-
+        self.v_att = _arrow(scene, "/robot/estimate/v_att", V_ATT)
+        self.v_rep = _arrow(scene, "/robot/estimate/v_rep", V_REP)
         self.target: Optional[viser.TransformControlsHandle] = None
         self.obstacles: Dict[int, dict] = {}
         self._shell_unit = viz.sphere_wireframe(1.0)
