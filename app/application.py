@@ -137,18 +137,7 @@ class App:
         self.obstacle_uids: List[int] = []
         self._rebuild_world()
 
-        self._handlers: Dict[str, Callable[[dict], bool]] = {
-            "step": self._do_step,
-            "reset": self._do_reset,
-            "load_scenario": self._do_load_scenario,
-            "add_obstacle": self._do_add_obstacle,
-            "remove_obstacle": self._do_remove_obstacle,
-            "obstacle_motion": self._do_obstacle_motion,
-            "record_start": self._do_record_start,
-            "record_stop": self._do_record_stop,
-        }
-        """Command name (:class:`~app.controls.Command`) -> its handler:
-        handler(args) applies it and says whether to advance one tick now."""
+        self._handlers = self._command_table()
         self.loop = LoopThread(self.dt, self.iterate, on_error=self._loop_error)
         self.last_tick = None
         self.ticks = 0
@@ -402,6 +391,20 @@ class App:
             return self.obstacle_uids.index(uid)
         except ValueError:
             return None
+
+    def _command_table(self) -> Dict[str, Callable[[dict], bool]]:
+        """Command name (:class:`~app.controls.Command`) -> its handler:
+        ``handler(args)`` applies it and says whether to advance one tick now."""
+        return {
+            "step": self._do_step,
+            "reset": self._do_reset,
+            "load_scenario": self._do_load_scenario,
+            "add_obstacle": self._do_add_obstacle,
+            "remove_obstacle": self._do_remove_obstacle,
+            "obstacle_motion": self._do_obstacle_motion,
+            "record_start": self._do_record_start,
+            "record_stop": self._do_record_stop,
+        }
 
     def _run_command(self, cmd) -> bool:
         """Apply one command by its handler; True if the simulation should
