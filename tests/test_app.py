@@ -394,3 +394,68 @@ def test_cli_prints_the_url_and_ctrl_c_ends_cleanly(tmp_path):
     assert "continuum-app: stopped" in out
     assert "Traceback" not in err
     assert (tmp_path / "o").is_dir()
+
+
+# ---- the panel and the scene need only the Actions ----------------------------------------------
+
+
+class RecordingActions:
+    """An :class:`~app.actions.Actions` that records every request (and is nothing else)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def _record(self, name, *args, **kw):
+        self.calls.append((name, args, kw))
+
+
+def _recording_method(name):
+    def method(self, *args, **kw):
+        self._record(name, *args, **kw)
+        return None
+
+    return method
+
+
+def _actions_names():
+    from app.actions import Actions
+
+    return sorted(n for n, v in vars(Actions).items() if callable(v) and not n.startswith("_"))
+
+
+for _name in _actions_names():
+    setattr(RecordingActions, _name, _recording_method(_name))
+
+
+def test_the_panel_and_the_gizmos_call_only_the_actions():
+    import viser
+
+    from app.controls import settings_from_scenario
+    from app.gui import build_gui
+    from app.scene import SceneView
+    from app.widgets import set_value
+
+    assert "set_param" in _actions_names() and "drag_obstacle" in _actions_names()
+    scenario = load_scenario("obstacle-mid-x")
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        actions = RecordingActions()
+        g = build_gui(server, actions, settings_from_scenario(scenario), ("obstacle-mid-x", "circle"), "obstacle-mid-x")
+        scene = SceneView(server, actions, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
+        scene.set_obstacles([5], [(0.05, 0.0, 0.05)], [0.005])
+        g.sync_obstacles([5], 5)  # selecting it asks where it is, to show it
+        assert actions.calls == [("obstacle_position", (5,), {})]
+        actions.calls.clear()
+        set_value(g.step, True)  # what a click does on the server
+        g.pause.value = True
+        g.sliders["Q"].commit("1e-9")
+        set_value(g.add_obstacle, True)
+        g.position.commit("30, -10, 60 mm")
+        set_value(g.record, True)
+        names = [name for name, _, _ in actions.calls]
+        assert names == ["step_once", "set_param", "set_param", "add_obstacle", "move_obstacle", "start_recording"]
+        assert actions.calls[1][2] == {"paused": True} and actions.calls[2][2] == {"Q": 1e-9}
+        assert actions.calls[4][1][0] == 5
+        np.testing.assert_allclose(actions.calls[4][1][1], (0.03, -0.01, 0.06))
+    finally:
+        server.stop()

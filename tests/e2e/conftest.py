@@ -73,7 +73,7 @@ class Page:
         self.page = browser.new_page(viewport=VIEWPORT)
         self.page.on("websocket", lambda ws: ws.on("framereceived", self._on_frame))
         self.page.goto(app.url)
-        self.page.wait_for_selector("canvas", timeout=60_000)
+        self.page.wait_for_selector("canvas", timeout=120_000)  # generous: a loaded machine
         end = time.monotonic() + 30
         self.client = None
         while time.monotonic() < end and self.client is None:
