@@ -38,11 +38,21 @@ import struct
 import threading
 import time
 import uuid
-from typing import Callable, Optional, Set, Tuple
+from typing import Any, Callable, Optional, Set, Tuple, cast
 from urllib.parse import parse_qs, urlsplit
 
-__all__ = ["ConnectionGuard", "guarded_viser_server", "is_loopback", "validate_token", "new_token",
-           "MAX_RENDER_BYTES", "image_size", "check_render_reply", "request_render", "RenderSlots"]
+__all__ = [
+    "ConnectionGuard",
+    "guarded_viser_server",
+    "is_loopback",
+    "validate_token",
+    "new_token",
+    "MAX_RENDER_BYTES",
+    "image_size",
+    "check_render_reply",
+    "request_render",
+    "RenderSlots",
+]
 
 log = logging.getLogger("continuum.app.security")
 
@@ -133,7 +143,7 @@ class ConnectionGuard:
         except ValueError:
             return False
 
-    def _has_token(self, request) -> bool:
+    def _has_token(self, request, token: str) -> bool:
         """The token is in the query (``?token=``) or in this port's cookie."""
         query = parse_qs(urlsplit(request.path).query)
         given = list(query.get("token", []))
@@ -144,7 +154,7 @@ class ConnectionGuard:
                 continue
             if self.cookie_name in jar:
                 given.append(jar[self.cookie_name].value)
-        return any(secrets.compare_digest(g.encode(), self.token.encode()) for g in given)
+        return any(secrets.compare_digest(g.encode(), token.encode()) for g in given)
 
     def refusal(self, request) -> Optional[str]:
         """Why ``request`` (a websockets ``Request``) is refused, or None if it may pass."""
@@ -153,15 +163,14 @@ class ConnectionGuard:
         if "websocket" in request.headers.get("Upgrade", "").lower():
             if not self._origin_allowed(request.headers.get("Origin"), request.headers.get("Host")):
                 return f"websocket from a foreign origin ({repr(request.headers.get('Origin'))[:100]})"
-        if self.token is not None and not self._has_token(request):
+        if self.token is not None and not self._has_token(request, self.token):
             return "no valid token (open the URL with ?token=... that the app printed)"
         return None
 
     def set_cookie(self, request, response) -> None:
         """On a tokened HTTP reply: remember the token for this browser's later requests."""
         if self.token is not None and "token" in parse_qs(urlsplit(request.path).query):
-            response.headers["Set-Cookie"] = (f"{self.cookie_name}={self.token}; Path=/; HttpOnly; "
-                                              "SameSite=Strict")
+            response.headers["Set-Cookie"] = f"{self.cookie_name}={self.token}; Path=/; HttpOnly; SameSite=Strict"
 
     def process_request(self, connection, request, then: Optional[Callable] = None):
         """A websockets ``process_request`` hook: 403 for a refused request,
@@ -204,15 +213,18 @@ def guarded_viser_server(guard: ConnectionGuard, **kwargs):
                 installed.append(True)
             return original(handler, *args, process_request=process_request, **kw)
 
-        ws_server.serve = serve
+        # websockets declares serve a class: for this construction a function stands in for it
+        ws_server.serve = serve  # type: ignore[misc,assignment]
         try:
             server = viser.ViserServer(**kwargs)
         finally:
-            ws_server.serve = original
+            ws_server.serve = original  # type: ignore[misc]
     if not installed:
         server.stop()
-        raise RuntimeError("cannot guard the viser server: viser no longer builds it with "
-                           "websockets.asyncio.server.serve(process_request=...); app/security.py must follow")
+        raise RuntimeError(
+            "cannot guard the viser server: viser no longer builds it with "
+            "websockets.asyncio.server.serve(process_request=...); app/security.py must follow"
+        )
     guard.port = server.get_port()
     return server
 
@@ -243,11 +255,11 @@ def image_size(data: bytes, fmt: str) -> Tuple[int, int]:
             if marker in (0x01,) or 0xD0 <= marker <= 0xD7:  # segments without a length
                 i += 2
                 continue
-            (length,) = struct.unpack(">H", data[i + 2:i + 4])
+            (length,) = struct.unpack(">H", data[i + 2 : i + 4])
             if marker in _JPEG_SOF:
                 if length < 7 or i + 9 > len(data):
                     raise ValueError("render reply is a malformed JPEG")
-                height, width = struct.unpack(">HH", data[i + 5:i + 9])
+                height, width = struct.unpack(">HH", data[i + 5 : i + 9])
                 return width, height
             if marker == 0xDA or length < 2:  # image data before any frame header
                 break
@@ -268,8 +280,9 @@ def check_render_reply(data: bytes, fmt: str, width: int, height: int, max_bytes
         raise ValueError(f"render reply of {w} x {h} pixels does not fit the {width} x {height} requested")
 
 
-def request_render(client, height: int, width: int, *, fmt: str = "png", timeout: float = 30.0,
-                   max_bytes: int = MAX_RENDER_BYTES) -> bytes:
+def request_render(
+    client, height: int, width: int, *, fmt: str = "png", timeout: float = 30.0, max_bytes: int = MAX_RENDER_BYTES
+) -> bytes:
     """Ask ``client`` (a viser ClientHandle) to render its current view at
     ``width`` x ``height`` and return the encoded image, checked by
     :func:`check_render_reply` before anyone decodes it. The same exchange as
@@ -302,11 +315,18 @@ def request_render(client, height: int, width: int, *, fmt: str = "png", timeout
     connection.register_handler(_messages.GetRenderResponseMessage, on_reply)
     try:
         server.flush()
-        connection.queue_message(_messages.GetRenderRequestMessage(
-            format="image/png" if fmt == "png" else "image/jpeg", height=int(height), width=int(width),
-            quality=80, wxyz=tuple(float(x) for x in client.camera.wxyz),
-            position=tuple(float(x) for x in client.camera.position), fov=float(client.camera.fov),
-            render_uuid=render_uuid))
+        connection.queue_message(
+            _messages.GetRenderRequestMessage(
+                format="image/png" if fmt == "png" else "image/jpeg",
+                height=int(height),
+                width=int(width),
+                quality=80,
+                wxyz=cast(Any, tuple(float(x) for x in client.camera.wxyz)),
+                position=cast(Any, tuple(float(x) for x in client.camera.position)),
+                fov=float(client.camera.fov),
+                render_uuid=render_uuid,
+            )
+        )
         client.flush()
         deadline = time.monotonic() + timeout
         while not got.wait(0.1):

@@ -35,8 +35,16 @@ import viser
 from viser import _messages
 
 __all__ = [
-    "InputGate", "check_value", "on_checked", "parse_number", "parse_vector", "format_number",
-    "NumberField", "VectorField", "MAX_TEXT",
+    "InputGate",
+    "check_value",
+    "on_checked",
+    "set_value",
+    "parse_number",
+    "parse_vector",
+    "format_number",
+    "NumberField",
+    "VectorField",
+    "MAX_TEXT",
 ]
 
 log = logging.getLogger("continuum.app")
@@ -126,7 +134,7 @@ class InputGate:
         self._forward = server.gui._handle_gui_updates
 
     @classmethod
-    def install(cls, server: viser.ViserServer) -> "InputGate":
+    def install(cls, server: viser.ViserServer) -> InputGate:
         """Put a gate in front of ``server``'s GUI. Raises RuntimeError if this
         viser no longer has the handler it replaces (an upgrade changed it)."""
         gate = cls(server)
@@ -162,12 +170,14 @@ class InputGate:
             first = name not in self._logged
             self._logged.add(name)
         if first:
-            log.warning("GUI value refused for %r (client %s): %s (further refusals of it are not logged)",
-                        name, client_id, exc)
+            log.warning(
+                "GUI value refused for %r (client %s): %s (further refusals of it are not logged)", name, client_id, exc
+            )
         if not isinstance(handle, viser.GuiButtonHandle):
             # the sender's widget shows the refused value: show it the good one again
             self.server._websock_server.queue_message(
-                _messages.GuiUpdateMessage(handle._impl.uuid, {"value": handle.value}))
+                _messages.GuiUpdateMessage(handle._impl.uuid, {"value": handle.value})
+            )
 
 
 def _label(handle) -> str:
@@ -177,7 +187,7 @@ def _label(handle) -> str:
         return type(handle).__name__
 
 
-def on_checked(handle, action: Callable[[Any], None], *, clients_only: bool = False) -> None:
+def on_checked(handle, action: Callable[[Any], object], *, clients_only: bool = False) -> None:
     """Call ``action(value)`` after each update of ``handle`` whose value
     passes :func:`check_value` (anything else is logged and ignored);
     with ``clients_only``, only after updates from a browser (not when the
@@ -195,6 +205,14 @@ def on_checked(handle, action: Callable[[Any], None], *, clients_only: bool = Fa
 
     register = getattr(handle, "on_update", None) or handle.on_click
     register(cb)
+
+
+def set_value(handle: Any, value: Any) -> None:
+    """Set a GUI element's value from the server: viser sends it to every
+    browser and runs the element's update callbacks (synchronously). viser's
+    type annotations declare ``value`` read-only on some elements although
+    it has a setter, so the app sets values through this one function."""
+    handle.value = value
 
 
 # ---- typed numbers -------------------------------------------------------------------------
@@ -264,9 +282,21 @@ class NumberField:
     the range (the clamp is shown), or refused with a message next to it;
     the last good value stays. Both always show the same value."""
 
-    def __init__(self, gui: viser.GuiApi, label: str, value: float, lo: float, hi: float,
-                 on_change: Callable[[float], None], *, unit: str = "", scale: float = 1.0, log: bool = False,
-                 step: Optional[float] = None, hint: str = ""):
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        label: str,
+        value: float,
+        lo: float,
+        hi: float,
+        on_change: Callable[[float], None],
+        *,
+        unit: str = "",
+        scale: float = 1.0,
+        log: bool = False,
+        step: Optional[float] = None,
+        hint: str = "",
+    ):
         if not (lo < hi) or (log and lo <= 0):
             raise ValueError(f"bad range for {label}: [{lo}, {hi}]")
         self.label, self.unit, self.scale, self.log = label, unit, float(scale), log
@@ -282,13 +312,20 @@ class NumberField:
             self._step = step or (self.hi - self.lo) / 100.0
         shown = f"{label} ({unit})" if unit else label
         with gui.add_form(None) as self.form:
-            self.box = gui.add_text(shown, self.text(), hint=(hint + "; " if hint else "")
-                                    + f"{self._range_text()}; Enter applies")
+            self.box = gui.add_text(
+                shown, self.text(), hint=(hint + "; " if hint else "") + f"{self._range_text()}; Enter applies"
+            )
             self.note = gui.add_markdown("", visible=False)
-        self.track = gui.add_multi_slider("", min=self._t_lo, max=self._t_hi, step=self._step,
-                                          initial_value=(self._position(self.value),), marks=self._marks(),
-                                          hint=("log scale, " if log else "") + self._range_text())
-        self.form.on_submit(lambda event: self.commit(self.box.value))
+        self.track = gui.add_multi_slider(
+            "",
+            min=self._t_lo,
+            max=self._t_hi,
+            step=self._step,
+            initial_value=(self._position(self.value),),
+            marks=self._marks(),
+            hint=("log scale, " if log else "") + self._range_text(),
+        )
+        self.form.on_submit(self._submit)
         on_checked(self.track, self._on_track)
 
     # ---- display ----------------------------------------------------------------------------
@@ -301,10 +338,15 @@ class NumberField:
 
     def _marks(self):
         if not self.log:
-            return ((self._t_lo, format_number(self.lo * self.scale)), (self._t_hi, format_number(self.hi * self.scale)))
+            return (
+                (self._t_lo, format_number(self.lo * self.scale)),
+                (self._t_hi, format_number(self.hi * self.scale)),
+            )
         lo, hi = math.ceil(self._t_lo), math.floor(self._t_hi)
         every = 2 if hi - lo > 5 else 1
-        return tuple((float(e), format_number(10.0 ** e * self.scale)) for e in range(lo, hi + 1) if (e - lo) % every == 0)
+        return tuple(
+            (float(e), format_number(10.0**e * self.scale)) for e in range(lo, hi + 1) if (e - lo) % every == 0
+        )
 
     def _position(self, value: float) -> float:
         if self.log:
@@ -321,6 +363,10 @@ class NumberField:
         self.note.visible = bool(text)
 
     # ---- changes ----------------------------------------------------------------------------
+    def _submit(self, event) -> None:
+        """The form's Enter: commit the box's text."""
+        self.commit(self.box.value)
+
     def commit(self, text: str) -> Optional[float]:
         """Apply a typed text (the box's Enter): the value applied, or None
         if the text was refused (the message is shown next to the box). The
@@ -336,15 +382,17 @@ class NumberField:
         try:
             typed = parse_number(text, self.unit) / self.scale
         except ValueError as exc:
-            self.box.value = self.text()
+            set_value(self.box, self.text())
             self._show_note(f"⚠ {exc}; kept {self.text()}")
             return None
         value = self._clamp(typed)
         self.value = value
-        self.box.value = self.text()
-        self.track.value = (self._position(value),)
+        set_value(self.box, self.text())
+        set_value(self.track, (self._position(value),))
         self._on_change(value)
-        self._show_note("" if value == typed else f"clamped to {self.text(value)} ({'max' if value == self.hi else 'min'})")
+        self._show_note(
+            "" if value == typed else f"clamped to {self.text(value)} ({'max' if value == self.hi else 'min'})"
+        )
         return value
 
     def _on_track(self, position: Tuple[float, ...]) -> None:
@@ -353,9 +401,9 @@ class NumberField:
             current = math.log10(self.value) if self.log and self.value > 0 else self.value
             if abs(t - current) <= self._step / 2 + 1e-9:
                 return  # the track sits on the value already (e.g. after set())
-            self.value = self._clamp(10.0 ** t if self.log else t)
+            self.value = self._clamp(10.0**t if self.log else t)
             self._show_note("")
-            self.box.value = self.text()
+            set_value(self.box, self.text())
             self._on_change(self.value)
 
     def set(self, value: float) -> None:
@@ -364,8 +412,8 @@ class NumberField:
         with self._lock:
             self.value = float(value)
             self._show_note("")
-            self.box.value = self.text()
-            self.track.value = (self._position(self.value),)
+            set_value(self.box, self.text())
+            set_value(self.track, (self._position(self.value),))
 
 
 class VectorField:
@@ -373,19 +421,32 @@ class VectorField:
     [lo, hi] (display units), applied on Enter through ``on_commit`` with the
     values in stored units (display / ``scale``)."""
 
-    def __init__(self, gui: viser.GuiApi, label: str, value: Sequence[float], lo: float, hi: float,
-                 on_commit: Callable[[Tuple[float, float, float]], None], *, unit: str = "", scale: float = 1.0,
-                 hint: str = ""):
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        label: str,
+        value: Sequence[float],
+        lo: float,
+        hi: float,
+        on_commit: Callable[[Tuple[float, ...]], object],
+        *,
+        unit: str = "",
+        scale: float = 1.0,
+        hint: str = "",
+    ):
         self.label, self.unit, self.scale, self.lo, self.hi = label, unit, float(scale), float(lo), float(hi)
         self._on_commit = on_commit
         self._lock = threading.Lock()  # commits run on viser's thread pool: one at a time
         self.value = tuple(float(x) for x in value)  # stored units
         with gui.add_form(None) as self.form:
-            self.box = gui.add_text(f"{label} ({unit})" if unit else label, self.text(),
-                                    hint=(hint + "; " if hint else "")
-                                    + f"x, y, z from {format_number(lo)} to {format_number(hi)} {unit}; Enter applies")
+            self.box = gui.add_text(
+                f"{label} ({unit})" if unit else label,
+                self.text(),
+                hint=(hint + "; " if hint else "")
+                + f"x, y, z from {format_number(lo)} to {format_number(hi)} {unit}; Enter applies",
+            )
             self.note = gui.add_markdown("", visible=False)
-        self.form.on_submit(lambda event: self.commit(self.box.value))
+        self.form.on_submit(self._submit)
 
     def text(self, value: Optional[Sequence[float]] = None) -> str:
         v = self.value if value is None else value
@@ -395,13 +456,17 @@ class VectorField:
         self.note.content = text
         self.note.visible = bool(text)
 
-    def commit(self, text: str) -> Optional[Tuple[float, float, float]]:
+    def _submit(self, event) -> None:
+        """The form's Enter: commit the box's text."""
+        self.commit(self.box.value)
+
+    def commit(self, text: str) -> Optional[Tuple[float, ...]]:
         """Apply a typed text: the value applied (stored units) or None if
         refused. The text shown for the current value applies it exactly."""
         with self._lock:
             return self._commit(text)
 
-    def _commit(self, text: str) -> Optional[Tuple[float, float, float]]:
+    def _commit(self, text: str) -> Optional[Tuple[float, ...]]:
         if isinstance(text, str) and text.strip() == self.text():
             self._show_note("")
             self._on_commit(self.value)
@@ -409,13 +474,13 @@ class VectorField:
         try:
             typed = parse_vector(text, 3, self.unit)
         except ValueError as exc:
-            self.box.value = self.text()
+            set_value(self.box, self.text())
             self._show_note(f"⚠ {exc}; kept {self.text()}")
             return None
         shown = tuple(min(max(x, self.lo), self.hi) for x in typed)
         value = tuple(x / self.scale for x in shown)
         self.value = value
-        self.box.value = self.text()
+        set_value(self.box, self.text())
         self._on_commit(value)
         self._show_note("" if shown == typed else f"clamped to {self.text()}")
         return value
@@ -424,7 +489,7 @@ class VectorField:
         """Show a value the server chose (the selected obstacle's position)."""
         self.value = tuple(float(x) for x in value)
         self._show_note("")
-        self.box.value = self.text()
+        set_value(self.box, self.text())
 
     @property
     def disabled(self) -> bool:
