@@ -1,4 +1,4 @@
-"""``continuum-sim``: run scenarios headless (issue 2, section 6).
+"""``continuum-sim``: run scenarios headless.
 
 ::
 
@@ -34,8 +34,7 @@ import time
 from pathlib import Path
 from typing import List, Optional, Sequence
 
-from . import metrics, scenarios
-from .params import PLANNERS
+from . import metrics, planning, scenarios
 
 __all__ = ["main", "build_parser", "format_table"]
 
@@ -95,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario and report its metrics")
     run.add_argument("scenario", metavar="SCENARIO", help="a built-in name or a TOML file")
     run.add_argument("--seed", type=_seed, metavar="N", help="random seed (default: the scenario's)")
-    run.add_argument("--planner", choices=PLANNERS, help="override the scenario's planner")
+    run.add_argument("--planner", choices=planning.names(), help="override the scenario's planner")
     run.add_argument("--paper", action="store_true", help="the paper's preset: planner 'paper' and Table I's values")
     run.add_argument("--duration", type=_duration, metavar="S", help="override the duration, s")
     run.add_argument("--out", metavar="DIR",

@@ -14,21 +14,48 @@ K_i from C_i; the first pass is eq. (22) exactly. From a prior of 10 mm
 against a 0.1 mm tracker the single linearised step of eq. (22) leaves about
 1 mm of error while P shrinks to about 0.1 mm, and the filter is
 overconfident (mean NEES in the thousands) for the first 1-2 s; the iterated
-update is consistent from the first tick (README, "Estimator").
+update is consistent from the first tick (tests/test_estimation.py).
+
+:meth:`TendonEKF.convergence` is the gate the ``safe`` planner waits for: the
+estimate is trusted once the tip std from P is small, enough measurements
+have confirmed it, and the windowed NIS says the filter's model fits the data.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from . import kinematics
+from .params import DEFAULT_D
 
-__all__ = ["TendonEKF", "as_covariance"]
+__all__ = ["TendonEKF", "Convergence", "as_covariance", "NIS_GATE", "MIN_UPDATES"]
+
+#: Windowed mean NIS above this means the filter's model disagrees with the
+#: data (R far too small, a jump): the estimate is not trusted. The 99.9 %
+#: point of the mean of 40 chi2(3) draws is about 4.6; a factor 3 above it
+#: leaves room for a mistuned-but-usable R.
+NIS_GATE = 15.0
+#: Measurement updates that must have confirmed the estimate before it is
+#: trusted (0.25 s at 40 Hz): one tracker reading says little about three lengths.
+MIN_UPDATES = 10
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """The convergence gate of one tick (:meth:`TendonEKF.convergence`)."""
+
+    tip_sigma: float
+    """Std of the estimated tip from P: sqrt of the largest eigenvalue of J P J^T, m."""
+    windowed_nis: Optional[float]
+    """Mean NIS over the recent updates (None before any)."""
+    converged: bool
+    """tip_sigma < sigma_gate, at least MIN_UPDATES updates, windowed_nis < NIS_GATE."""
 
 
 def as_covariance(value, name: str) -> np.ndarray:
@@ -79,7 +106,7 @@ class TendonEKF:
         Q,
         R,
         dt: float,
-        d: float = 0.0134,
+        d: float = DEFAULT_D,
         nis_window: int = 40,
         iterations: int = 1,
         tol: float = 1e-5,
@@ -155,6 +182,19 @@ class TendonEKF:
         if not self._nis_recent:
             return None
         return float(sum(self._nis_recent) / len(self._nis_recent))
+
+    def tip_sigma(self) -> float:
+        """Std of the estimated tip from P: sqrt of the largest eigenvalue of J P J^T, m."""
+        return float(math.sqrt(max(np.linalg.eigvalsh(self.point_covariance(1.0))[-1], 0.0)))
+
+    def convergence(self, sigma_gate: float) -> Convergence:
+        """The gate: converged when the tip std is below ``sigma_gate`` (m,
+        SafetyParams.sigma_gate), at least MIN_UPDATES measurements were
+        accepted and the windowed NIS is below NIS_GATE."""
+        tip_sigma = self.tip_sigma()
+        wnis = self.windowed_nis()
+        converged = tip_sigma < sigma_gate and self.updates >= MIN_UPDATES and wnis is not None and wnis < NIS_GATE
+        return Convergence(tip_sigma=tip_sigma, windowed_nis=wnis, converged=bool(converged))
 
     # ---- one tick ------------------------------------------------------------
     def step(self, u, z=None) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kinematics
+from .params import DEFAULT_D
 
 __all__ = ["closest_points", "clearances", "first_clear_position", "ring_points", "DEFAULT_SAMPLES"]
 
@@ -23,7 +24,7 @@ __all__ = ["closest_points", "clearances", "first_clear_position", "ring_points"
 DEFAULT_SAMPLES = 33
 
 
-def closest_points(q, centers, d=0.0134, samples: int = DEFAULT_SAMPLES):
+def closest_points(q, centers, d=DEFAULT_D, samples: int = DEFAULT_SAMPLES):
     """For each sphere centre, the backbone parameter xi* closest to it.
 
     q : (3,) tendon lengths. centers : (M, 3). Returns (xi_star (M,),
@@ -56,7 +57,7 @@ def closest_points(q, centers, d=0.0134, samples: int = DEFAULT_SAMPLES):
     return xi_out, p_out, dist_out
 
 
-def clearances(q, centers, obstacle_radii, body_radius, d=0.0134, samples: int = DEFAULT_SAMPLES):
+def clearances(q, centers, obstacle_radii, body_radius, d=DEFAULT_D, samples: int = DEFAULT_SAMPLES):
     """Surface-to-surface clearance h (M,) between the body tube and each sphere,
     with the closest backbone parameter xi* (M,)."""
     xi_star, _, dist = closest_points(q, centers, d, samples)

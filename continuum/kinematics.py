@@ -1,6 +1,6 @@
 """Constant-curvature kinematics of one tendon-driven segment (eq. 1-7, 18-21).
 
-Conventions (GUIDE.md section 2): SI units; the base at the origin, the
+Conventions: SI units; the base at the origin, the
 backbone leaving it along +z; tendon i at angle 90 deg + (i-1)*120 deg around
 the backbone at radius ``d``. Under this convention eq. (3) holds (with atan2)
 and the bending direction phi points toward the shortest tendon.
@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from .params import DEFAULT_D
 
 __all__ = [
     "TENDON_ANGLES",
@@ -165,7 +166,7 @@ def _scalar_args(q, xi, d):
 # configuration space (eq. 2-4)
 
 
-def config_from_tendons(q, d=0.0134):
+def config_from_tendons(q, d=DEFAULT_D):
     """Eq. (2)-(4) at xi = 1: tendon lengths -> (kappa, phi, ell).
 
     kappa = 2 sqrt(l1^2 + l2^2 + l3^2 - l1 l2 - l2 l3 - l1 l3) / (d (l1 + l2 + l3))   (2)
@@ -188,7 +189,7 @@ def config_from_tendons(q, d=0.0134):
     return kappa, phi, ell
 
 
-def tendons_from_config(kappa, phi, ell, d=0.0134):
+def tendons_from_config(kappa, phi, ell, d=DEFAULT_D):
     """Inverse of :func:`config_from_tendons`: l_i = ell (1 - kappa d cos(theta_i - phi)).
 
     Arguments broadcast; the result has their broadcast shape plus a last
@@ -203,7 +204,7 @@ def tendons_from_config(kappa, phi, ell, d=0.0134):
     return ell[..., None] * (1.0 - kappa[..., None] * d * np.cos(ang - phi[..., None]))
 
 
-def bend_coordinates(q, xi=1.0, d=0.0134):
+def bend_coordinates(q, xi=1.0, d=DEFAULT_D):
     """The smooth coordinates (a, b, s) = (kappa s cos phi, kappa s sin phi, s).
 
     All three are linear in q (see the module docstring); shapes as for
@@ -229,7 +230,7 @@ def _bend(q, xi, d):
 # task space (eq. 1, 5, 6)
 
 
-def position(q, xi=1.0, d=0.0134):
+def position(q, xi=1.0, d=DEFAULT_D):
     """Eq. (1)/(5), position part: the backbone point p(q, xi) in the base frame.
 
     p = (cos phi (1 - cos kappa s) / kappa, sin phi (1 - cos kappa s) / kappa, sin(kappa s) / kappa)
@@ -252,7 +253,7 @@ def position(q, xi=1.0, d=0.0134):
     return np.stack([a * sf1, b * sf1, s * f2], axis=-1)
 
 
-def tangent(q, xi=1.0, d=0.0134):
+def tangent(q, xi=1.0, d=DEFAULT_D):
     """Unit tangent of the backbone at xi (third column of eq. (1)'s rotation):
     (cos phi sin kappa s, sin phi sin kappa s, cos kappa s). dp/dxi = ell * tangent."""
     q = _as_q(q)
@@ -264,7 +265,7 @@ def tangent(q, xi=1.0, d=0.0134):
     return np.stack([a * f2, b * f2, 1.0 - t * f1], axis=-1)
 
 
-def transform(q, xi=1.0, d=0.0134, twist_free=False):
+def transform(q, xi=1.0, d=DEFAULT_D, twist_free=False):
     """Eq. (1)/(5): the 4x4 homogeneous frame of the backbone point at xi.
 
     With ``twist_free=False`` (default) the rotation is eq. (1) as printed,
@@ -315,7 +316,7 @@ def transform(q, xi=1.0, d=0.0134, twist_free=False):
     return T
 
 
-def jacobian(q, xi=1.0, d=0.0134):
+def jacobian(q, xi=1.0, d=DEFAULT_D):
     """Eq. (6): J(q, xi) = dp(q, xi)/dq, analytic, shape (..., 3, 3).
 
     Eq. (18) writes J as the chain J_k J_q through (kappa, phi, s), whose
@@ -385,7 +386,7 @@ def _jacobian_scalar(l1, l2, l3, xi, d):
     )
 
 
-def observability(q, d=0.0134):
+def observability(q, d=DEFAULT_D):
     """Eq. (21): O = [J; J; J] (9x3) with J = J(q, xi=1), its rank and cond(J).
 
     F = I (eq. 16), so O stacks the tip Jacobian three times and

@@ -1,4 +1,4 @@
-"""Run metrics: what ``continuum-sim run --json`` reports (issue 2, section 6).
+"""Run metrics: what ``continuum-sim run --json`` reports.
 
 :func:`summarize` turns a list of :class:`~continuum.simulation.Tick` into a
 JSON-safe dict (no NaN or inf: a value that does not exist is ``None``). Each
@@ -49,7 +49,7 @@ __all__ = [
     "TARGET_REACHED_M",
 ]
 
-#: Tip estimate settle threshold (issue 2, section 6), m.
+#: Tip estimate settle threshold, m.
 TIP_SETTLE_M = 1e-3
 #: Tendon-length estimate settle threshold, m.
 STATE_SETTLE_M = 5e-4

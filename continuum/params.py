@@ -19,6 +19,10 @@ Mat3 = Tuple[Vec3, Vec3, Vec3]
 #: A covariance given as a scalar (times I) or as a 3x3 matrix.
 Cov = Union[float, Mat3]
 
+#: Tendon offset from the backbone (Table I), m: the default ``d`` of every
+#: kinematics, geometry and estimation function and of :class:`RobotParams`.
+DEFAULT_D = 0.0134
+
 #: Table I of the paper (the ``paper`` preset and the app's "paper values"):
 #: Q and R in m^2, c in 1/s, eta, rho0 in m.
 PAPER_TABLE_I: Mapping[str, float] = MappingProxyType({"Q": 1e-10, "R": 2.5e-7, "c": 2.0, "eta": 2e-9, "rho0": 0.065})
@@ -38,7 +42,7 @@ def __getattr__(name):
 class RobotParams:
     """The single-segment tendon-driven arm and its physical limits."""
 
-    d: float = 0.0134
+    d: float = DEFAULT_D
     """Tendon offset from the backbone (Table I), m."""
     radius: float = 0.012
     """Body radius used for clearance and collision, m."""

@@ -1,6 +1,6 @@
 """Scenario files: TOML in, a validated :class:`~continuum.params.Scenario` out.
 
-A scenario file is TOML (issue 2, section 5). Every key is optional; what a
+A scenario file is TOML. Every key is optional; what a
 file leaves out takes the default of :mod:`continuum.params`. The built-in
 scenarios (``zero-input``, ``circle``, ``obstacle-tip``, ``obstacle-mid-x``,
 ``obstacle-mid-y``) are TOML files under ``continuum/builtin_scenarios/`` and
@@ -85,7 +85,7 @@ __all__ = [
     "dump_scenario",
 ]
 
-#: The built-in scenarios, in the order of docs/TEAM.md (Fig. 5, 6, 7, 8a, 8b).
+#: The built-in scenarios, in the order of the paper's figures (Fig. 5, 6, 7, 8a, 8b).
 BUILTIN_NAMES: Tuple[str, ...] = ("zero-input", "circle", "obstacle-tip", "obstacle-mid-x", "obstacle-mid-y")
 
 #: Largest scenario file read, bytes (1 MiB; a scenario is a few hundred bytes).
@@ -278,7 +278,7 @@ def parse_scenario(mapping: Mapping[str, Any], source: str = "<scenario>", defau
 
 
 def builtin_names() -> Tuple[str, ...]:
-    """Names of the built-in scenarios (docs/TEAM.md order)."""
+    """Names of the built-in scenarios (in the order of the paper's figures)."""
     return BUILTIN_NAMES
 
 
@@ -458,7 +458,7 @@ def paper_preset(scenario: Scenario) -> Scenario:
 
     (Table I's R does not match the simulated sigma = 1e-4 of section IV; the
     sensor is left as the scenario has it, so the filter is mistuned on
-    purpose, as printed. GUIDE.md section 3.)
+    purpose, as printed.)
     """
     t1 = PAPER_TABLE_I
     estimator = dataclasses.replace(scenario.estimator, Q=t1["Q"], R=t1["R"])

@@ -20,27 +20,20 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import geometry, kinematics, planning, validation
-from .estimation import TendonEKF, as_covariance
-from .params import ObstacleSpec, Scenario, TargetSpec
+from . import geometry, kinematics, validation
+from .estimation import Convergence, TendonEKF, as_covariance
+from .params import ObstacleSpec, Scenario
 from .planning import ObstacleState, PlanInput, Planner, PlanResult
 from .validation import MAX_OBSTACLES, MAX_STEPS, ParameterError
+from .world import OBSTACLE_MOTIONS, ObstacleTrack, obstacle_position_at, target_at
 
-__all__ = ["Simulation", "Tick", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
-
-#: How an obstacle moves in a running simulation.
-OBSTACLE_MOTIONS = ("scripted", "velocity", "dragged")
-
-# Obstacle velocity estimate: exponential smoothing of finite differences of
-# the tracked positions, capped so a teleport (a drag jump) is not read as a
-# bullet.
-_OBSTACLE_VELOCITY_SMOOTHING = 0.3
-_OBSTACLE_SPEED_CAP = 0.1  # m/s
-
+# target_at, obstacle_position_at and OBSTACLE_MOTIONS live in continuum.world
+# and are re-exported here for existing callers.
+__all__ = ["Simulation", "Tick", "ObstacleTrack", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
 
 @dataclass(frozen=True)
 class Tick:
@@ -94,64 +87,6 @@ class Tick:
     """The motors clipped the planned speeds."""
     nonfinite: bool
     """Something non-finite was caught (and replaced) this tick."""
-
-
-def target_at(spec: Optional[TargetSpec], t: float, default: np.ndarray):
-    """The target position and velocity at time t: fixed, on a circle
-    p_d(t) = c + r (cos wt, sin wt, 0), or ``default`` when no target is set."""
-    if spec is None or (spec.position is None and spec.circle is None):
-        return np.array(default, dtype=float), np.zeros(3)
-    if spec.circle is not None:
-        c = spec.circle
-        w = 2.0 * math.pi / c.period
-        ct, st = math.cos(w * t), math.sin(w * t)
-        pos = np.array(c.center, dtype=float) + c.radius * np.array([ct, st, 0.0])
-        vel = c.radius * w * np.array([-st, ct, 0.0])
-        return pos, vel
-    return np.array(spec.position, dtype=float), np.zeros(3)
-
-
-def obstacle_position_at(spec: ObstacleSpec, t: float) -> np.ndarray:
-    """Scripted motion: piecewise-linear through waypoints (held at the ends),
-    else position + velocity * t."""
-    if spec.waypoints:
-        wp = np.asarray(spec.waypoints, dtype=float)
-        return np.array([np.interp(t, wp[:, 0], wp[:, i]) for i in (1, 2, 3)])
-    return np.asarray(spec.position, dtype=float) + np.asarray(spec.velocity, dtype=float) * t
-
-
-class _ObstacleTrack:
-    """A running obstacle: its spec, how it moves now, and the planner's view."""
-
-    def __init__(self, spec: ObstacleSpec, t: float):
-        self.spec = spec
-        self.motion = "scripted"
-        self.held = obstacle_position_at(spec, t)
-        self.anchor_t = t
-        self.velocity = np.asarray(spec.velocity, dtype=float).copy()
-        self.position = self.held.copy()
-        self.prev_position: Optional[np.ndarray] = None
-        self.velocity_est = np.zeros(3)
-
-    def advance(self, t: float, dt: float) -> None:
-        if self.motion == "scripted":
-            p = obstacle_position_at(self.spec, t)
-        elif self.motion == "velocity":
-            p = self.held + self.velocity * (t - self.anchor_t)
-        else:
-            p = self.held
-        if self.prev_position is not None:
-            raw = (p - self.prev_position) / dt
-            speed = float(np.linalg.norm(raw))
-            if speed > _OBSTACLE_SPEED_CAP:
-                raw *= _OBSTACLE_SPEED_CAP / speed
-            a = _OBSTACLE_VELOCITY_SMOOTHING
-            self.velocity_est = (1.0 - a) * self.velocity_est + a * raw
-        self.prev_position = p.copy()
-        self.position = p
-
-    def state(self) -> ObstacleState:
-        return ObstacleState(position=self.position.copy(), velocity=self.velocity_est.copy(), radius=float(self.spec.radius))
 
 
 class Simulation:
@@ -209,7 +144,7 @@ class Simulation:
         self.planner = Planner(robot, sc.field, sc.safety)
         self._tip0 = kinematics.position(self.q_true, 1.0, robot.d)
         self._target_override: Optional[np.ndarray] = None
-        self.obstacles: List[_ObstacleTrack] = [_ObstacleTrack(o, 0.0) for o in sc.obstacles]
+        self.obstacles: List[ObstacleTrack] = [ObstacleTrack(o, 0.0) for o in sc.obstacles]
         self._u_prev = np.zeros(3)
 
     # ---- live changes ----------------------------------------------------------
@@ -254,14 +189,13 @@ class Simulation:
         """Send the tip to a fixed point (a dragged target); replaces a circle."""
         self._target_override = np.array(validation.check_value("target.position", position))
 
-    def _track(self, index: int) -> _ObstacleTrack:
+    def _track(self, index: int) -> ObstacleTrack:
         return self.obstacles[validation.check_index(index, len(self.obstacles))]
 
     def set_obstacle_position(self, index: int, position) -> None:
         """Hold obstacle ``index`` at ``position`` (it becomes 'dragged')."""
         track = self._track(index)
-        track.held = np.array(validation.check_value(f"obstacles[{index}].position", position))
-        track.motion = "dragged"
+        track.hold(validation.check_value(f"obstacles[{index}].position", position))
 
     def set_obstacle_motion(self, index: int, motion: str, velocity=None) -> None:
         """'scripted' (as in the scenario), 'velocity' (constant ``velocity``
@@ -271,10 +205,11 @@ class Simulation:
             raise ParameterError("obstacle motion", f"must be one of {', '.join(OBSTACLE_MOTIONS)}; got {validation.show(motion)}")
         if motion == "velocity":
             v = track.spec.velocity if velocity is None else velocity
-            track.velocity = np.array(validation.check_value(f"obstacles[{index}].velocity", v))
-        track.held = track.position.copy()
-        track.anchor_t = self.t
-        track.motion = motion
+            track.move(validation.check_value(f"obstacles[{index}].velocity", v), self.t)
+        elif motion == "dragged":
+            track.hold()
+        else:
+            track.script()
 
     def add_obstacle(self, spec: ObstacleSpec) -> int:
         """Add an obstacle (moving as its spec says); returns its index.
@@ -284,12 +219,13 @@ class Simulation:
         if n >= MAX_OBSTACLES:
             raise ParameterError("obstacles", f"at most {MAX_OBSTACLES} obstacles are allowed; there are {n}")
         spec = validation.check_record(f"obstacles[{n}]", spec)
-        track = _ObstacleTrack(spec, self.t)
+        track = ObstacleTrack(spec, self.t)
         # a spec's scripted motion is defined from t = 0; start it where it is now
-        track.motion = "velocity" if any(spec.velocity) else "dragged"
-        track.held = np.asarray(spec.position, dtype=float).copy()
-        track.anchor_t = self.t
-        track.position = track.held.copy()
+        track.place(spec.position, self.t)
+        if any(spec.velocity):
+            track.move(spec.velocity, self.t)
+        else:
+            track.hold()
         self._replace(obstacles=self._scenario.obstacles + (spec,))
         self.obstacles.append(track)
         return n
@@ -316,97 +252,100 @@ class Simulation:
     def step(self) -> Tick:
         """Advance one tick (see the module docstring) and report it."""
         sc = self._scenario
-        robot, dt = sc.robot, sc.dt
-        t = self.t
-        nonfinite = False
-
-        for track in self.obstacles:
-            track.advance(t, dt)
-        obstacles = [track.state() for track in self.obstacles]
+        obstacles = self._advance_obstacles()
         target, target_velocity = self.current_target()
-
-        # 1. the tip tracker
-        tip_true = kinematics.position(self.q_true, 1.0, robot.d)
-        z = None
-        if not (sc.sensor.dropout > 0.0 and self._rng_dropout.random() < sc.sensor.dropout):
-            z = tip_true + sc.sensor.sigma * self._rng_sensor.standard_normal(3)
-
-        # 2. the EKF
-        q_prior = self.ekf.x + dt * self._u_prev
-        self.ekf.step(self._u_prev, z)
-        q_est = self.ekf.x
-        P = self.ekf.P
-
-        # convergence gate: the tip std from P, and a plausible windowed NIS
-        J_tip = kinematics.jacobian(q_est, 1.0, robot.d)
-        tip_cov = J_tip @ P @ J_tip.T
-        tip_sigma = float(math.sqrt(max(np.linalg.eigvalsh(tip_cov)[-1], 0.0)))
-        wnis = self.ekf.windowed_nis()
-        converged = (
-            tip_sigma < sc.safety.sigma_gate
-            and self.ekf.updates >= _MIN_UPDATES
-            and wnis is not None
-            and wnis < _NIS_GATE
-        )
-
-        # 3. the planner (estimate only)
-        try:
-            plan = self.planner.plan(sc.planner, PlanInput(q_hat=q_est, P=P, target=target, target_velocity=target_velocity,
-                                                           obstacles=obstacles, dt=dt, converged=converged))
-            u_planned = np.asarray(plan.u, dtype=float)
-            if not np.all(np.isfinite(u_planned)):
-                raise FloatingPointError("planner returned a non-finite command")
-        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
-            nonfinite = True
-            u_planned = np.zeros(3)
-            plan = PlanResult(u=u_planned, v_att=np.zeros(3), v_rep=np.zeros(3),
-                              psp_points=kinematics.position(q_est, np.asarray(sc.field.psp), robot.d),
-                              status="stopped: planner failed")
-
-        # 4. motors and the truth
-        u = np.clip(u_planned, -robot.speed_max, robot.speed_max)
-        saturated = bool(np.any(u != u_planned))
-        q_next = self.q_true + dt * u
-        if robot.process_sigma > 0.0:
-            q_next = q_next + robot.process_sigma * self._rng_process.standard_normal(3)
-        q_next = np.clip(q_next, robot.q_min, robot.q_max)
-
-        # metrics of this tick, on the truth at t
-        if obstacles:
-            centres = np.array([o.position for o in obstacles])
-            radii = np.array([o.radius for o in obstacles])
-            h, xi_star = geometry.clearances(self.q_true, centres, radii, robot.radius, robot.d)
-            j = int(np.argmin(h))
-            clearance, clearance_xi = float(h[j]), float(xi_star[j])
-        else:
-            centres, radii, h = np.zeros((0, 3)), np.zeros(0), np.zeros(0)
-            clearance = clearance_xi = None
-        err = q_est - self.q_true
-        try:
-            nees = float(err @ np.linalg.solve(P, err))
-        except np.linalg.LinAlgError:
-            nees = math.inf
-        sv = np.linalg.svd(J_tip, compute_uv=False)
-
-        tick = Tick(
-            k=self.k, t=t,
-            q_true=self.q_true.copy(), q_prior=q_prior, q_est=q_est, P=P,
-            tip_true=tip_true, tip_est=kinematics.position(q_est, 1.0, robot.d),
-            tip_meas=None if z is None else z.copy(),
-            innovation=self.ekf.innovation, nis=self.ekf.nis, nees=nees,
-            u=u, u_planned=u_planned, plan=plan,
-            target=target, target_velocity=target_velocity,
-            obstacle_positions=centres, obstacle_radii=radii,
-            clearance_true=clearance, clearance_xi=clearance_xi, obstacle_clearances=h,
-            collision=bool(clearance is not None and clearance < 0.0),
-            converged=bool(converged), tip_sigma=tip_sigma, windowed_nis=wnis,
-            observability_cond=float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf,
-            saturated=saturated, nonfinite=nonfinite,
-        )
-        self.q_true = q_next
+        tip_true, z = self._sense()
+        q_prior, gate = self._estimate(z)
+        inp = PlanInput(q_hat=self.ekf.x, P=self.ekf.P, target=target, target_velocity=target_velocity,
+                        obstacles=obstacles, dt=sc.dt, converged=gate.converged)
+        plan, u_planned, nonfinite = self._plan(inp)
+        u = np.clip(u_planned, -sc.robot.speed_max, sc.robot.speed_max)
+        tick = self._measure_truth(inp, q_prior, gate, tip_true, z, plan, u, u_planned, nonfinite)
+        self.q_true = self._actuate(u)
         self._u_prev = u
         self.k += 1
         return tick
+
+    def _advance_obstacles(self) -> List[ObstacleState]:
+        """Move every obstacle to t; the planner's view of them."""
+        for track in self.obstacles:
+            track.advance(self.t, self._scenario.dt)
+        return [track.state() for track in self.obstacles]
+
+    def _sense(self) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """1. The tracker: the true tip and its noisy reading (None on dropout)."""
+        sensor = self._scenario.sensor
+        tip_true = kinematics.position(self.q_true, 1.0, self._scenario.robot.d)
+        if sensor.dropout > 0.0 and self._rng_dropout.random() < sensor.dropout:
+            return tip_true, None
+        return tip_true, tip_true + sensor.sigma * self._rng_sensor.standard_normal(3)
+
+    def _estimate(self, z: Optional[np.ndarray]) -> Tuple[np.ndarray, Convergence]:
+        """2. The EKF: predict with the previous speeds, update with ``z``;
+        the prediction and the convergence gate."""
+        q_prior = self.ekf.x + self._scenario.dt * self._u_prev
+        self.ekf.step(self._u_prev, z)
+        return q_prior, self.ekf.convergence(self._scenario.safety.sigma_gate)
+
+    def _plan(self, inp: PlanInput) -> Tuple[PlanResult, np.ndarray, bool]:
+        """3. The planner, from the estimate only: the plan, the planned
+        speeds and whether it failed (then u = 0 and the status says so)."""
+        sc = self._scenario
+        try:
+            plan = self.planner.plan(sc.planner, inp)
+            u_planned = np.asarray(plan.u, dtype=float)
+            if not np.all(np.isfinite(u_planned)):
+                raise FloatingPointError("planner returned a non-finite command")
+            return plan, u_planned, False
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
+            zero = np.zeros(3)
+            psp_points = kinematics.position(inp.q_hat, np.asarray(sc.field.psp), sc.robot.d)
+            return PlanResult(u=zero, v_att=zero, v_rep=zero, psp_points=psp_points,
+                              status="stopped: planner failed"), zero, True
+
+    def _actuate(self, u: np.ndarray) -> np.ndarray:
+        """4. The truth moves: q_{k+1} = q_k + dt u (+ tendon-length noise),
+        stopped at the length limits."""
+        robot = self._scenario.robot
+        q_next = self.q_true + self._scenario.dt * u
+        if robot.process_sigma > 0.0:
+            q_next = q_next + robot.process_sigma * self._rng_process.standard_normal(3)
+        return np.clip(q_next, robot.q_min, robot.q_max)
+
+    def _measure_truth(self, inp: PlanInput, q_prior, gate: Convergence, tip_true, z, plan: PlanResult,
+                       u: np.ndarray, u_planned: np.ndarray, nonfinite: bool) -> Tick:
+        """The tick's record, its metrics taken on the truth at t."""
+        robot = self._scenario.robot
+        q_est, P = inp.q_hat, inp.P
+        centres, radii, h, clearance, clearance_xi = self._clearances(inp.obstacles)
+        return Tick(
+            k=self.k, t=self.t,
+            q_true=self.q_true.copy(), q_prior=q_prior, q_est=q_est, P=P,
+            tip_true=tip_true, tip_est=kinematics.position(q_est, 1.0, robot.d),
+            tip_meas=None if z is None else z.copy(),
+            innovation=self.ekf.innovation, nis=self.ekf.nis, nees=_nees(q_est - self.q_true, P),
+            u=u, u_planned=u_planned, plan=plan,
+            target=inp.target, target_velocity=inp.target_velocity,
+            obstacle_positions=centres, obstacle_radii=radii,
+            clearance_true=clearance, clearance_xi=clearance_xi, obstacle_clearances=h,
+            collision=bool(clearance is not None and clearance < 0.0),
+            converged=gate.converged, tip_sigma=gate.tip_sigma, windowed_nis=gate.windowed_nis,
+            observability_cond=_condition(kinematics.jacobian(q_est, 1.0, robot.d)),
+            saturated=bool(np.any(u != u_planned)), nonfinite=nonfinite,
+        )
+
+    def _clearances(self, obstacles: Sequence[ObstacleState]):
+        """Centres (M, 3), radii (M,), each obstacle's clearance to the true
+        body (M,), and the smallest clearance and where it is (None, None
+        without obstacles)."""
+        if not obstacles:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0), None, None
+        robot = self._scenario.robot
+        centres = np.array([o.position for o in obstacles])
+        radii = np.array([o.radius for o in obstacles])
+        h, xi_star = geometry.clearances(self.q_true, centres, radii, robot.radius, robot.d)
+        j = int(np.argmin(h))
+        return centres, radii, h, float(h[j]), float(xi_star[j])
 
     def run(self, steps: Optional[int] = None, callback=None) -> List[Tick]:
         """Step ``steps`` times (default: the scenario's duration / dt)."""
@@ -423,11 +362,15 @@ class Simulation:
         return ticks
 
 
-# Windowed mean NIS above this means the filter's model disagrees with the
-# data (R far too small, a jump): the estimate is not trusted. The 99.9 %
-# point of the mean of 40 chi2(3) draws is about 4.6; a factor 3 above it
-# leaves room for a mistuned-but-usable R.
-_NIS_GATE = 15.0
-# ... and at least this many measurements must have confirmed the estimate
-# (0.25 s at 40 Hz): one tracker reading says little about three lengths.
-_MIN_UPDATES = 10
+def _nees(err: np.ndarray, P: np.ndarray) -> float:
+    """err^T P^-1 err (inf when P is singular)."""
+    try:
+        return float(err @ np.linalg.solve(P, err))
+    except np.linalg.LinAlgError:
+        return math.inf
+
+
+def _condition(J: np.ndarray) -> float:
+    """sigma_max / sigma_min of J (inf when singular)."""
+    sv = np.linalg.svd(J, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf

@@ -31,7 +31,6 @@ from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
 
-from . import params
 from .params import (
     CircleTarget,
     EstimatorParams,
@@ -103,8 +102,8 @@ class Rule:
 
     ``kind``: ``real`` (a finite number in the interval), ``integer``,
     ``bool``, ``string`` (at most ``hi`` characters), ``choice`` (one of
-    ``choices``), ``planner`` (one of continuum.params.PLANNERS, read when
-    checked), ``vector`` (``size`` reals, each in the interval),
+    ``choices``), ``planner`` (one of the registered
+    ``continuum.planning.names()``, read when checked), ``vector`` (``size`` reals, each in the interval),
     ``covariance`` (a number times I or a 3x3 symmetric positive definite
     array, eigenvalues in the interval), ``psp`` (1 to ``size`` reals in the
     interval), ``waypoints`` (1 to ``size`` rows [t, x, y, z], t in the
@@ -447,7 +446,11 @@ def check_value(key: str, value) -> Any:
 
 
 def _choices(rule: Rule) -> Tuple[str, ...]:
-    return tuple(params.PLANNERS) if rule.kind == "planner" else rule.choices
+    if rule.kind == "planner":
+        from .planning import names  # at call time: a planner registered later is listed
+
+        return names()
+    return rule.choices
 
 
 def _closest(value: str, options) -> str:

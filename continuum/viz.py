@@ -10,7 +10,7 @@
 - :func:`arrow_segments`: start/end points of velocity arrows, scaled to be
   visible, with a mask for the ones too short to draw.
 - :func:`backbone_points`, :func:`tendon_polylines`: the arm's backbone and
-  its three tendons (GUIDE.md section 2 convention) from the tendon lengths.
+  its three tendons (the convention of :mod:`continuum.kinematics`) from the tendon lengths.
 - :func:`sphere_wireframe`: latitude/longitude circles of a sphere, as line
   segments (an influence shell that does not hide what is inside).
 - :func:`rings`: circles around a curve at given points, as line segments
@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from . import kinematics
+from .params import DEFAULT_D
 
 __all__ = [
     "polyline_tangents",
@@ -109,7 +110,7 @@ def parallel_transport_frames(points, normal0=None):
             raise ValueError(f"normal0 must not be parallel to the first tangent; got {normal0!r}")
         N[0] = v / nv
     # The recursion is sequential and works on 3-vectors, where plain floats
-    # are much faster than numpy calls (GUIDE.md section 4).
+    # are much faster than numpy calls.
     Tl = T.tolist()
     vx, vy, vz = (float(x) for x in N[0])
     out = [(vx, vy, vz)]
@@ -208,12 +209,12 @@ def arrow_segments(origins, vectors, scale: float = 1.0, min_length: float = 1e-
     return np.stack([o, o + v], axis=1), visible
 
 
-def backbone_points(q, d: float = 0.0134, n: int = 24) -> np.ndarray:
+def backbone_points(q, d: float = DEFAULT_D, n: int = 24) -> np.ndarray:
     """``n`` points of the backbone from base to tip (eq. 5), (n, 3)."""
     return kinematics.position(q, np.linspace(0.0, 1.0, n), d)
 
 
-def tendon_polylines(q, d: float = 0.0134, n: int = 24) -> np.ndarray:
+def tendon_polylines(q, d: float = DEFAULT_D, n: int = 24) -> np.ndarray:
     """The three tendons as polylines, (3, n, 3): tendon i sits at angle
     ``kinematics.TENDON_ANGLES[i]`` and radius d in the cross-section, which
     the torsion-free frame carries along the backbone."""
@@ -264,7 +265,7 @@ def tip_error(tick) -> float:
     return float(np.linalg.norm(np.asarray(tick.tip_est) - np.asarray(tick.tip_true)))
 
 
-def repulsion_point(tick, d: float = 0.0134) -> np.ndarray:
+def repulsion_point(tick, d: float = DEFAULT_D) -> np.ndarray:
     """Where the repulsive velocity of a tick's plan acts: the estimated
     backbone point at the plan's ``active_xi`` (the estimated tip if none)."""
     xi = tick.plan.active_xi

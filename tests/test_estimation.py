@@ -222,7 +222,7 @@ def test_single_pass_eq_22_is_overconfident_in_the_transient_only():
     """Eq. (22) as printed (iterations = 1): the first update from a 10 mm
     prior against a 0.1 mm sensor is one large linearised step that leaves
     ~1 mm of error while P shrinks to ~0.1 mm, so the mean NEES is far above
-    the band at 0.5 s; from about 2 s on it is inside (README, "Estimator")."""
+    the band at 0.5 s; from about 2 s on it is inside."""
     runs = 50
     times = [0.5, 2.0, 3.0, 4.0]
     lo, hi = chi2_band(runs)
@@ -245,7 +245,7 @@ def test_same_check_flags_a_filter_whose_r_is_100x_too_small():
 
 def test_paper_r_with_paper_noise_gives_small_nis():
     """Table I's R = 2.5e-7 against sigma = 1e-4 (variance 1e-8): mean NIS near
-    3 * 1e-8 / 2.5e-7 = 0.12 rather than 3 (GUIDE section 3)."""
+    3 * 1e-8 / 2.5e-7 = 0.12 rather than 3."""
     ticks = Simulation(zero_input(1, R=2.5e-7)).run()
     nis = np.array([k.nis for k in ticks[80:]])
     assert 0.06 < nis.mean() < 0.25

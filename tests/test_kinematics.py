@@ -142,7 +142,7 @@ def test_straight_pose_closed_form():
         )
         np.testing.assert_allclose(K.position(STRAIGHT, xi, D), [0, 0, s], atol=1e-15)
         np.testing.assert_allclose(K.jacobian(STRAIGHT, xi, D), J_ref, rtol=1e-12, atol=1e-15)
-    # GUIDE.md section 3's numbers
+    # the straight arm's tip Jacobian, worked by hand
     np.testing.assert_allclose(
         K.jacobian(STRAIGHT, 1.0, D),
         [[0, 2.154, -2.154], [-2.488, 1.244, 1.244], [1 / 3, 1 / 3, 1 / 3]],

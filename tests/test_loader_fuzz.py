@@ -350,7 +350,7 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-#: The values every numeric key gets (issue 6: 1e300 and 5e-324).
+#: The values every numeric key gets (including the extremes 1e300 and 5e-324).
 REQUIRED = (1e300, 5e-324)
 #: More extremes, one drawn per numeric key.
 EXTREMES = (-1e300, -5e-324, 1e-300, 0, 0.0, -1, -0.5, float("nan"), float("inf"), float("-inf"),
@@ -448,7 +448,7 @@ def generate_cases(seed: int = SEED):
 
     tip = docs["obstacle-tip"]
     bent = _replaced(docs["zero-input"], ("robot", "q0"), [0.09, 0.1, 0.11])
-    for id_, doc, key in (  # the values issue 6 reports, where the generator above does not make them
+    for id_, doc, key in (  # extreme values the generator above does not make
             ("robot.d=1e-300,bent-q0", _replaced(bent, ("robot", "d"), 1e-300), "robot.d"),
             ("robot.d=5e-324,bent-q0", _replaced(bent, ("robot", "d"), 5e-324), "robot.d"),
             ("sensor.sigma=max-float", _replaced(tip, ("sensor", "sigma"), 1.7976931348623157e308), "sensor.sigma"),
@@ -456,7 +456,7 @@ def generate_cases(seed: int = SEED):
             ("estimator.x0=5e-324", _replaced(tip, ("estimator", "x0"), [5e-324, 0.1, 0.1]), "estimator.x0"),
             ("waypoints=1e300", _replaced(tip, ("obstacles", 0), {"radius": 0.005, "waypoints": [
                 [0.0, 0.08, 0.01, 0.097], [1e300, 1e300, 0.01, 0.097]]}), "obstacles[0].waypoints")):
-        add(f"issue:{id_}", _document(doc), key)
+        add(f"extreme:{id_}", _document(doc), key)
 
     add("empty", b"")
     add("whitespace", b" \n\t\n")

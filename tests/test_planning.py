@@ -23,7 +23,7 @@ FIELD = FieldParams()
 SAFETY = SafetyParams()
 TARGET = np.array([0.01, 0.01, 0.097])
 
-# docs/TEAM.md's table (built in code: the TOML files are another module's)
+# the built-in obstacle scenarios' obstacles (built in code, independent of the TOML files)
 OBSTACLE_SCENARIOS = {
     "obstacle-tip": ((0.08, 0.01, 0.097), (-0.01, 0.0, 0.0)),
     "obstacle-mid-x": ((0.08, 0.003, 0.05), (-0.01, 0.0, 0.0)),
@@ -66,7 +66,7 @@ def test_repulsive_velocity_is_eq_27():
     for rho in (0.001, 0.005, 0.01, 0.02, 0.064):
         expected = eta * (1.0 / rho - 1.0 / rho0) * (1.0 / rho ** 2) * direction
         np.testing.assert_allclose(planning.repulsive_velocity(rho, direction, eta, rho0), expected, rtol=1e-14)
-    # GUIDE.md section 3: 14.8 mm/s at 5 mm, 1.7 at 10 mm, 0.17 at 20 mm (Table I gains)
+    # by hand with Table I's gains: 14.8 mm/s at 5 mm, 1.7 at 10 mm, 0.17 at 20 mm
     speeds = [np.linalg.norm(planning.repulsive_velocity(r, direction, eta, rho0)) for r in (0.005, 0.01, 0.02)]
     np.testing.assert_allclose(speeds, [0.0148, 0.0017, 0.000173], rtol=0.02)
     np.testing.assert_array_equal(planning.repulsive_velocity(0.065, direction, eta, rho0), np.zeros(3))

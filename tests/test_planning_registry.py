@@ -65,7 +65,7 @@ def test_planner_plan_dispatches_to_each_mode_with_its_inputs():
         "safe": planning.plan_safe(inp.q_hat, inp.P, inp.target, inp.target_velocity, obs, ROBOT, FIELD, SAFETY, DT,
                                    True),
         "paper": planning.plan_paper(inp.q_hat, inp.target, obs, ROBOT, FIELD),
-        "none": planning.plan_none(inp.q_hat, FIELD.psp),
+        "none": planning.plan_none(inp.q_hat, FIELD.psp, ROBOT.d),
     }
     for name, expected in direct.items():
         got = planner.plan(name, inp)

@@ -27,7 +27,7 @@ from continuum.params import (
 )
 from continuum.scenarios import ScenarioError, load_scenario, parse_scenario
 
-# issue 2, section 5, verbatim
+# an example file using every table
 ISSUE_EXAMPLE = """\
 name = "example"
 duration = 20.0            # s
@@ -91,7 +91,7 @@ def test_builtins_load_with_their_names_and_descriptions():
         assert line and "\n" not in line and line == sc.description
 
 
-def test_builtins_match_docs_team_table():
+def test_builtins_match_the_figures_they_reproduce():
     zero = load_scenario("zero-input")
     assert (zero.planner, zero.duration, zero.target, zero.obstacles) == ("none", 5.0, None, ())
     assert zero.estimator.x0 == "random"

@@ -17,7 +17,9 @@ from continuum.params import (
     TargetSpec,
 )
 from continuum.planning import PlanResult
-from continuum.simulation import Simulation, obstacle_position_at, target_at
+from continuum import simulation, world
+from continuum.simulation import Simulation
+from continuum.world import ObstacleTrack, obstacle_position_at, target_at
 
 TARGET = (0.01, 0.01, 0.097)
 
@@ -136,10 +138,54 @@ def test_waypoints_interpolate_and_hold():
     np.testing.assert_allclose(obstacle_position_at(spec, 9.0), [0.02, 0.02, 0.04])
 
 
+def test_world_functions_are_reexported_by_simulation():
+    assert simulation.target_at is world.target_at
+    assert simulation.obstacle_position_at is world.obstacle_position_at
+    assert simulation.OBSTACLE_MOTIONS == world.OBSTACLE_MOTIONS == ("scripted", "velocity", "dragged")
+
+
+def test_obstacle_track_motions():
+    spec = ObstacleSpec(radius=0.004, position=(0.05, 0.0, 0.09), velocity=(-0.01, 0.0, 0.0))
+    track = ObstacleTrack(spec, 0.0)
+    assert track.radius == 0.004 and track.motion == "scripted"
+    track.advance(2.0, 0.025)
+    np.testing.assert_allclose(track.position, [0.05 - 0.02, 0.0, 0.09], atol=1e-15)
+    track.move([0.0, 0.002, 0.0], 2.0)  # from where it is, starting at t = 2
+    track.advance(3.0, 0.025)
+    np.testing.assert_allclose(track.position, [0.03, 0.002, 0.09], atol=1e-15)
+    track.hold()
+    track.advance(9.0, 0.025)
+    np.testing.assert_allclose(track.position, [0.03, 0.002, 0.09], atol=1e-15)
+    track.hold([0.0, 0.0, 0.05])
+    track.advance(9.1, 0.025)
+    np.testing.assert_array_equal(track.position, [0.0, 0.0, 0.05])
+    track.script()
+    track.advance(1.0, 0.025)
+    np.testing.assert_allclose(track.position, [0.04, 0.0, 0.09], atol=1e-15)
+    state = track.state()
+    assert state.radius == 0.004
+    state.position[0] = 1.0  # a copy
+    assert track.position[0] == pytest.approx(0.04)
+
+
+def test_obstacle_velocity_estimate_is_capped_and_smoothed():
+    # a 0.05 m jump in one 0.025 s tick reads as 2 m/s; the estimate takes
+    # a = 0.3 of the capped 0.1 m/s
+    track = ObstacleTrack(ObstacleSpec(position=(0.0, 0.0, 0.05)), 0.0)
+    track.hold()
+    track.advance(0.0, 0.025)
+    np.testing.assert_array_equal(track.velocity_estimate, [0.0, 0.0, 0.0])
+    track.hold([0.05, 0.0, 0.05])
+    track.advance(0.025, 0.025)
+    np.testing.assert_allclose(track.velocity_estimate, [0.3 * 0.1, 0.0, 0.0], rtol=1e-12)
+    track.advance(0.05, 0.025)  # held: the estimate decays by 1 - a
+    np.testing.assert_allclose(track.velocity_estimate, [0.7 * 0.3 * 0.1, 0.0, 0.0], rtol=1e-12)
+
+
 def test_obstacle_velocity_estimate_converges_to_the_true_velocity():
     ticks_sim = Simulation(scenario())
     ticks_sim.run(steps=60)
-    np.testing.assert_allclose(ticks_sim.obstacles[0].velocity_est, [-0.01, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(ticks_sim.obstacles[0].velocity_estimate, [-0.01, 0, 0], atol=1e-6)
 
 
 # ---- live changes -------------------------------------------------------------------
@@ -189,7 +235,8 @@ def test_bad_live_changes_are_refused_and_change_nothing(call, match):
     assert sim.scenario == before
     np.testing.assert_array_equal(sim.ekf.Q, Q)
     np.testing.assert_array_equal(sim.ekf.R, R)
-    assert all(np.all(np.isfinite(o.held)) for o in sim.obstacles)
+    assert [o.motion for o in sim.obstacles] == ["scripted"]
+    assert all(np.all(np.isfinite(o.position_at(sim.t))) for o in sim.obstacles)
 
 
 def test_dragging_adding_removing_obstacles():

@@ -114,7 +114,7 @@ def test_repeated_points_do_not_break_the_frames():
 
 
 def test_tendon_polylines_have_the_tendon_lengths():
-    # Round trip of GUIDE section 2: each tendon is an arc of length l_i.
+    # Round trip of the kinematics convention: each tendon is an arc of length l_i.
     q = np.array([0.094, 0.1, 0.106])
     lines = viz.tendon_polylines(q, D, n=400)
     lengths = np.linalg.norm(np.diff(lines, axis=1), axis=-1).sum(axis=1)
