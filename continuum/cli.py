@@ -86,8 +86,10 @@ def _duration(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="Headless simulator of estimated whole-body obstacle avoidance "
-                                            "for a tendon-driven continuum arm.")
+    parser = _Parser(
+        prog=PROG,
+        description="Headless simulator of estimated whole-body obstacle avoidance for a tendon-driven continuum arm.",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     sub.add_parser("list", help="the built-in scenarios, one a line")
@@ -97,13 +99,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--planner", choices=planning.names(), help="override the scenario's planner")
     run.add_argument("--paper", action="store_true", help="the paper's preset: planner 'paper' and Table I's values")
     run.add_argument("--duration", type=_duration, metavar="S", help="override the duration, s")
-    run.add_argument("--out", metavar="DIR",
-                     help=f"write timeseries.csv/.npz, figures, summary.json, scenario.toml and a marker file "
-                          f"{OUTPUT_MARKER} into this directory (created if missing); a non-empty directory "
-                          f"without {OUTPUT_MARKER} is refused unless --overwrite")
-    run.add_argument("--overwrite", action="store_true",
-                     help=f"with --out: write into a non-empty directory that has no {OUTPUT_MARKER} file "
-                          f"(files of the same names are replaced)")
+    run.add_argument(
+        "--out",
+        metavar="DIR",
+        help=f"write timeseries.csv/.npz, figures, summary.json, scenario.toml and a marker file "
+        f"{OUTPUT_MARKER} into this directory (created if missing); a non-empty directory "
+        f"without {OUTPUT_MARKER} is refused unless --overwrite",
+    )
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=f"with --out: write into a non-empty directory that has no {OUTPUT_MARKER} file "
+        f"(files of the same names are replaced)",
+    )
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     return parser
 
@@ -151,8 +159,10 @@ class _Progress:
             return
         self.last = now
         rate = self.count / max(now - self.start, 1e-9)
-        text = (f"{PROG}: t = {tick.t:7.2f} s  {self.count}/{self.total} steps "
-                f"({100.0 * self.count / self.total:3.0f} %, {rate:.0f} steps/s)")
+        text = (
+            f"{PROG}: t = {tick.t:7.2f} s  {self.count}/{self.total} steps "
+            f"({100.0 * self.count / self.total:3.0f} %, {rate:.0f} steps/s)"
+        )
         if self.tty:
             self.stream.write("\r" + text)
         else:
@@ -200,13 +210,17 @@ def _prepare_out(out_dir: Optional[str], overwrite: bool) -> Optional[Path]:
         raise UsageError(f"--out: {out_dir!r} exists and is not a directory")
     if info is not None:
         if not overwrite and _has_entries(path) and not (path / OUTPUT_MARKER).is_file():
-            raise UsageError(f"--out: {out_dir!r} is not empty and is not an earlier output of {PROG} "
-                             f"(no {OUTPUT_MARKER} file); give --overwrite to write into it anyway")
+            raise UsageError(
+                f"--out: {out_dir!r} is not empty and is not an earlier output of {PROG} "
+                f"(no {OUTPUT_MARKER} file); give --overwrite to write into it anyway"
+            )
         return path
     try:
         path.mkdir(parents=True, exist_ok=True)
     except (OSError, ValueError) as exc:
-        raise UsageError(f"--out: cannot create directory {out_dir!r}: {getattr(exc, 'strerror', None) or exc}") from None
+        raise UsageError(
+            f"--out: cannot create directory {out_dir!r}: {getattr(exc, 'strerror', None) or exc}"
+        ) from None
     return path
 
 
@@ -223,8 +237,9 @@ def _cmd_run(args, out, err) -> int:
     scenario = scenarios.load_scenario(args.scenario)
     if args.paper:
         scenario = scenarios.paper_preset(scenario)
-    scenario = scenarios.with_overrides(scenario, args.scenario, seed=args.seed,
-                                        planner=args.planner, duration=args.duration)
+    scenario = scenarios.with_overrides(
+        scenario, args.scenario, seed=args.seed, planner=args.planner, duration=args.duration
+    )
     out_dir = _prepare_out(args.out, args.overwrite)  # before the run: a bad --out fails fast
 
     from .simulation import Simulation
@@ -254,8 +269,10 @@ def _cmd_run(args, out, err) -> int:
     except Exception as exc:  # a numerical failure inside the loop: one line, not a traceback
         if os.environ.get("CONTINUUM_SIM_TRACEBACK"):
             raise
-        raise RunError(f"{args.scenario}: the simulation failed at t = {sim.t:.3f} s: "
-                       f"{type(exc).__name__}: {exc} (set CONTINUUM_SIM_TRACEBACK=1 for the traceback)") from None
+        raise RunError(
+            f"{args.scenario}: the simulation failed at t = {sim.t:.3f} s: "
+            f"{type(exc).__name__}: {exc} (set CONTINUUM_SIM_TRACEBACK=1 for the traceback)"
+        ) from None
     finally:
         progress.close()
     wall_s = time.perf_counter() - start

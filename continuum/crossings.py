@@ -101,10 +101,17 @@ def _segment_distance(points, a, b):
     return np.linalg.norm(points - (a + t[..., None] * ab), axis=-1)
 
 
-def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = None,
-                      target=CROSSING_TARGET, robot: Optional[RobotParams] = None,
-                      start_clearance: float = 0.06, pass_distance: float = 0.06, settle: float = 5.0,
-                      planner: str = "safe") -> Scenario:
+def crossing_scenario(
+    crossing: Crossing,
+    seed: int = 0,
+    name: Optional[str] = None,
+    target=CROSSING_TARGET,
+    robot: Optional[RobotParams] = None,
+    start_clearance: float = 0.06,
+    pass_distance: float = 0.06,
+    settle: float = 5.0,
+    planner: str = "safe",
+) -> Scenario:
     """The :class:`Scenario` of one crossing.
 
     The line of travel passes through p(q_target, xi) + side * offset * n with
@@ -120,8 +127,9 @@ def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = N
     n = np.cross([0.0, 0.0, 1.0], e)
     p_cross = kinematics.position(q_t, float(crossing.xi), robot.d) + crossing.side * crossing.offset * n
     xi = np.linspace(0.0, 1.0, 101)
-    bodies = np.concatenate([kinematics.position(np.array(robot.q0, dtype=float), xi, robot.d),
-                             kinematics.position(q_t, xi, robot.d)])
+    bodies = np.concatenate(
+        [kinematics.position(np.array(robot.q0, dtype=float), xi, robot.d), kinematics.position(q_t, xi, robot.d)]
+    )
     D = 0.06
     while True:
         start = p_cross - D * e
@@ -130,8 +138,10 @@ def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = N
             break
         D += 0.005
     duration = (D + pass_distance) / crossing.speed + settle
-    desc = (f"crossing: xi {crossing.xi:.3f}, heading {math.degrees(crossing.heading):.1f} deg, "
-            f"offset {crossing.side * crossing.offset * 1e3:+.1f} mm, speed {crossing.speed * 1e3:.1f} mm/s")
+    desc = (
+        f"crossing: xi {crossing.xi:.3f}, heading {math.degrees(crossing.heading):.1f} deg, "
+        f"offset {crossing.side * crossing.offset * 1e3:+.1f} mm, speed {crossing.speed * 1e3:.1f} mm/s"
+    )
     return Scenario(
         name=name or "crossing",
         description=desc,
@@ -140,8 +150,13 @@ def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = N
         planner=planner,
         robot=robot,
         target=TargetSpec(position=tuple(float(v) for v in target)),
-        obstacles=(ObstacleSpec(radius=crossing.radius, position=tuple(float(v) for v in start),
-                                velocity=tuple(float(v) for v in crossing.speed * e)),),
+        obstacles=(
+            ObstacleSpec(
+                radius=crossing.radius,
+                position=tuple(float(v) for v in start),
+                velocity=tuple(float(v) for v in crossing.speed * e),
+            ),
+        ),
     )
 
 
@@ -167,10 +182,19 @@ def best_static_clearance(scenario: Scenario, steps: int = 17) -> float:
     return float(np.max(clear))
 
 
-def random_crossings(seed: int, n: int = 32, *, xi_range: Sequence[float] = (0.3, 1.0),
-                     offset_range: Sequence[float] = (0.0, 0.015), speed_range: Sequence[float] = (0.004, 0.012),
-                     radius: float = 0.005, feasible_only: bool = False, margin: float = 0.0015,
-                     robot: Optional[RobotParams] = None, planner: str = "safe") -> List[Scenario]:
+def random_crossings(
+    seed: int,
+    n: int = 32,
+    *,
+    xi_range: Sequence[float] = (0.3, 1.0),
+    offset_range: Sequence[float] = (0.0, 0.015),
+    speed_range: Sequence[float] = (0.004, 0.012),
+    radius: float = 0.005,
+    feasible_only: bool = False,
+    margin: float = 0.0015,
+    robot: Optional[RobotParams] = None,
+    planner: str = "safe",
+) -> List[Scenario]:
     """``n`` random crossings (module docstring), reproducible from ``seed``.
 
     Each scenario's own ``seed`` (the EKF's initial estimate, the sensor noise)

@@ -20,7 +20,6 @@ does, only for ``--out``).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Dict, List, Sequence
 
@@ -32,8 +31,17 @@ from mpl_toolkits.mplot3d import Axes3D  # noqa: E402,F401  (registers the 3-D p
 from . import kinematics  # noqa: E402
 from .metrics import STATE_SETTLE_M, TIP_SETTLE_M  # noqa: E402
 
-__all__ = ["FIGURES", "DPI", "write_figures", "snapshot_instants",
-           "plot_tendons", "plot_tip", "plot_clearance", "plot_tip_error", "plot_snapshots"]
+__all__ = [
+    "FIGURES",
+    "DPI",
+    "write_figures",
+    "snapshot_instants",
+    "plot_tendons",
+    "plot_tip",
+    "plot_clearance",
+    "plot_tip_error",
+    "plot_snapshots",
+]
 
 #: Resolution of every figure, dots per inch.
 DPI = 100
@@ -46,8 +54,8 @@ FIGURES = {
     "snapshots.png": (11.0, 10.0),
 }
 
-_TRUE = "#d62728"   # red, as the paper's true / measured curves
-_EST = "#1f77b4"    # blue, as the paper's estimates
+_TRUE = "#d62728"  # red, as the paper's true / measured curves
+_EST = "#1f77b4"  # blue, as the paper's estimates
 _MM = 1e3
 
 
@@ -90,8 +98,10 @@ def plot_tip(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     axes = fig.subplots(3, 1, sharex=True)
     t = arrays["t"]
     measured = arrays["measured"]
-    has_target = scenario.target is not None and (scenario.target.position is not None or scenario.target.circle is not None)
-    for i, (ax, c) in enumerate(zip(axes, "xyz")):
+    has_target = scenario.target is not None and (
+        scenario.target.position is not None or scenario.target.circle is not None
+    )
+    for i, (ax, c) in enumerate(zip(axes, "xyz", strict=True)):
         meas = np.where(measured, arrays["tip_meas"][:, i], np.nan) * _MM
         ax.plot(t, meas, color=_TRUE, lw=0.8, label="measured (true + noise)")
         ax.plot(t, arrays["tip_est"][:, i] * _MM, color=_EST, lw=1.4, ls="--", label="estimated (EKF)")
@@ -109,7 +119,7 @@ def _runs(mask: np.ndarray) -> List[tuple]:
     """Contiguous runs of True in a boolean series: [(start, stop), ...]."""
     m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
     edges = np.flatnonzero(np.diff(m.astype(int)))
-    return list(zip(edges[0::2], edges[1::2]))
+    return list(zip(edges[0::2], edges[1::2], strict=True))
 
 
 def plot_clearance(arrays: Dict[str, np.ndarray], scenario) -> Figure:
@@ -119,7 +129,9 @@ def plot_clearance(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     ax = fig.subplots()
     t = arrays["t"]
     if not np.any(arrays["has_obstacle"]):
-        ax.text(0.5, 0.5, "no obstacles in this scenario", ha="center", va="center", transform=ax.transAxes, fontsize=14)
+        ax.text(
+            0.5, 0.5, "no obstacles in this scenario", ha="center", va="center", transform=ax.transAxes, fontsize=14
+        )
         ax.set_xlim(t[0] if t.size else 0.0, t[-1] if t.size else 1.0)
     else:
         h = arrays["clearance_true"] * _MM
@@ -130,14 +142,21 @@ def plot_clearance(arrays: Dict[str, np.ndarray], scenario) -> Figure:
         dt = float(scenario.dt)
         collided = arrays["collision"]
         for k, (a, b) in enumerate(_runs(collided)):
-            ax.axvspan(t[a] - dt / 2, t[b - 1] + dt / 2, color=_TRUE, alpha=0.2, lw=0,
-                       label="collision" if k == 0 else None)
+            ax.axvspan(
+                t[a] - dt / 2, t[b - 1] + dt / 2, color=_TRUE, alpha=0.2, lw=0, label="collision" if k == 0 else None
+            )
         if np.any(collided):
             ax.plot(t[collided], h[collided], "|", color=_TRUE, ms=8)
         n = int(np.sum(collided))
         i = int(np.nanargmin(h))
-        ax.annotate(f"min {h[i]:.2f} mm at t = {t[i]:.2f} s", xy=(t[i], h[i]), xytext=(10, 20),
-                    textcoords="offset points", fontsize=9, arrowprops=dict(arrowstyle="->", lw=0.8))
+        ax.annotate(
+            f"min {h[i]:.2f} mm at t = {t[i]:.2f} s",
+            xy=(t[i], h[i]),
+            xytext=(10, 20),
+            textcoords="offset points",
+            fontsize=9,
+            arrowprops=dict(arrowstyle="->", lw=0.8),
+        )
         ax.set_title(f"{n} collision tick{'s' if n != 1 else ''} of {t.size}", fontsize=10)
         ax.legend(loc="best", fontsize=8)
     ax.set_xlabel("t (s)")
@@ -153,7 +172,9 @@ def plot_tip_error(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     fig = _new("tip_error.png")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     t = arrays["t"]
-    has_target = scenario.target is not None and (scenario.target.position is not None or scenario.target.circle is not None)
+    has_target = scenario.target is not None and (
+        scenario.target.position is not None or scenario.target.circle is not None
+    )
     err = np.linalg.norm(arrays["tip_true"] - arrays["target"], axis=1) * _MM
     ax1.plot(t, err, color="k", lw=1.4)
     ax1.set_ylabel("|tip - target| (mm)" if has_target else "|tip - initial tip| (mm)")
@@ -165,7 +186,9 @@ def plot_tip_error(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     ax2.semilogy(t, np.maximum(tip_est_err, tiny) * _MM, color=_EST, lw=1.2, label="|tip_est - tip_true|")
     ax2.semilogy(t, np.maximum(q_err, tiny) * _MM, color="#2ca02c", lw=1.2, label="max |l_est - l_true|")
     ax2.axhline(TIP_SETTLE_M * _MM, color=_EST, lw=0.8, ls="--", label=f"{TIP_SETTLE_M * _MM:g} mm (tip settle)")
-    ax2.axhline(STATE_SETTLE_M * _MM, color="#2ca02c", lw=0.8, ls="--", label=f"{STATE_SETTLE_M * _MM:g} mm (state settle)")
+    ax2.axhline(
+        STATE_SETTLE_M * _MM, color="#2ca02c", lw=0.8, ls="--", label=f"{STATE_SETTLE_M * _MM:g} mm (state settle)"
+    )
     ax2.set_ylabel("estimation error (mm)")
     ax2.set_xlabel("t (s)")
     ax2.grid(alpha=0.3, which="both")
@@ -187,8 +210,10 @@ def snapshot_instants(arrays: Dict[str, np.ndarray], count: int = 4) -> List[int
         return even
     t = arrays["t"]
     i_min = int(np.nanargmin(np.where(arrays["has_obstacle"], arrays["clearance_true"], np.inf)))
+
     def at(time):
         return int(np.clip(np.searchsorted(t, time), 0, n - 1))
+
     picks = sorted({at(t[i_min] - 3.0), i_min, at(t[i_min] + 2.5), at(t[i_min] + 5.0)})
     return picks if len(picks) == count else even
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .params import DEFAULT_D
 
 __all__ = [
@@ -125,7 +126,7 @@ def _fs(t, derivatives: bool = False):
         return _closed(t, derivatives)
     ser = _series(np.where(small, t, 0.0), derivatives)
     clo = _closed(np.where(small, 1.0, t), derivatives)
-    return tuple(np.where(small, a, b) for a, b in zip(ser, clo))
+    return tuple(np.where(small, a, b) for a, b in zip(ser, clo, strict=True))
 
 
 def _scalar_fs(t: float):
@@ -398,7 +399,7 @@ def observability(q, d=DEFAULT_D):
     (cond about 5.3 at q = (0.1, 0.1, 0.1) m).
     """
     J = jacobian(q, 1.0, d)
-    O = np.concatenate([J, J, J], axis=-2)
+    O = np.concatenate([J, J, J], axis=-2)  # noqa: E741 (the paper's symbol)
     sv = np.linalg.svd(J, compute_uv=False)
     tol = sv[..., :1] * 3.0 * np.finfo(float).eps
     rank = np.sum(sv > tol, axis=-1)

@@ -117,8 +117,13 @@ def count_nonfinite(ticks) -> int:
     simulation flagged a caught non-finite value."""
     n = 0
     for tk in ticks:
-        ok = (np.all(np.isfinite(tk.q_true)) and np.all(np.isfinite(tk.q_est)) and np.all(np.isfinite(tk.P))
-              and np.all(np.isfinite(tk.u)) and np.all(np.isfinite(tk.u_planned)))
+        ok = (
+            np.all(np.isfinite(tk.q_true))
+            and np.all(np.isfinite(tk.q_est))
+            and np.all(np.isfinite(tk.P))
+            and np.all(np.isfinite(tk.u))
+            and np.all(np.isfinite(tk.u_planned))
+        )
         if not ok or tk.nonfinite:
             n += 1
     return n
@@ -158,7 +163,7 @@ def summarize(ticks: Sequence, scenario, wall_s: float) -> dict:
         tip_error_final = float(tip_err[-1])
         if _moving_target(scenario):
             tracking = rms(tip_err)
-            tracking_settled = rms(tip_err[n // 2:])
+            tracking_settled = rms(tip_err[n // 2 :])
         else:
             i_reach = first_time_within(t, tip_err, TARGET_REACHED_M)
             if i_reach is not None:
@@ -184,8 +189,9 @@ def summarize(ticks: Sequence, scenario, wall_s: float) -> dict:
         "nonfinite_steps": count_nonfinite(ticks),
         # extras
         "nees_mean_settled": None if i_state is None else mean_or_none([tk.nees for tk in ticks[i_state:]]),
-        "nis_mean_settled": None if i_state is None else mean_or_none(
-            [tk.nis for tk in ticks[i_state:] if tk.nis is not None]),
+        "nis_mean_settled": None
+        if i_state is None
+        else mean_or_none([tk.nis for tk in ticks[i_state:] if tk.nis is not None]),
         "steps_per_s": (n / wall_s) if wall_s > 0 else None,
         "first_collision_s": next((float(tk.t) for tk in ticks if tk.collision), None),
         "min_clearance_xi": None,

@@ -150,7 +150,7 @@ class Scenario:
     target: Optional[TargetSpec] = None
     """None: hold the initial true tip position."""
     obstacles: Tuple[ObstacleSpec, ...] = ()
-    safety: "SafetyParams" = dc_field(default_factory=lambda: SafetyParams())
+    safety: SafetyParams = dc_field(default_factory=lambda: SafetyParams())
     """Settings of the ``safe`` planner's additions (ignored by the others)."""
 
 

@@ -63,19 +63,41 @@ _NAN = math.nan
 
 #: Per-tick scalar columns and their numpy dtype.
 SCALAR_COLUMNS = {
-    "k": np.int64, "t": np.float64, "measured": np.bool_, "nis": np.float64, "nees": np.float64,
-    "has_obstacle": np.bool_, "clearance_true": np.float64, "clearance_xi": np.float64,
-    "collision": np.bool_, "converged": np.bool_, "tip_sigma": np.float64,
-    "windowed_nis": np.float64, "observability_cond": np.float64, "saturated": np.bool_,
-    "nonfinite": np.bool_, "active_psp": np.int64, "active_xi": np.float64,
+    "k": np.int64,
+    "t": np.float64,
+    "measured": np.bool_,
+    "nis": np.float64,
+    "nees": np.float64,
+    "has_obstacle": np.bool_,
+    "clearance_true": np.float64,
+    "clearance_xi": np.float64,
+    "collision": np.bool_,
+    "converged": np.bool_,
+    "tip_sigma": np.float64,
+    "windowed_nis": np.float64,
+    "observability_cond": np.float64,
+    "saturated": np.bool_,
+    "nonfinite": np.bool_,
+    "active_psp": np.int64,
+    "active_xi": np.float64,
 }
 
 #: Per-tick 3-vector columns and the suffixes of their CSV components.
 VECTOR_COLUMNS = {
-    "q_true": ("1", "2", "3"), "q_prior": ("1", "2", "3"), "q_est": ("1", "2", "3"),
-    "P_diag": ("1", "2", "3"), "tip_true": "xyz", "tip_est": "xyz", "tip_meas": "xyz", "innovation": "xyz",
-    "u": ("1", "2", "3"), "u_planned": ("1", "2", "3"),
-    "target": "xyz", "target_velocity": "xyz", "v_att": "xyz", "v_rep": "xyz",
+    "q_true": ("1", "2", "3"),
+    "q_prior": ("1", "2", "3"),
+    "q_est": ("1", "2", "3"),
+    "P_diag": ("1", "2", "3"),
+    "tip_true": "xyz",
+    "tip_est": "xyz",
+    "tip_meas": "xyz",
+    "innovation": "xyz",
+    "u": ("1", "2", "3"),
+    "u_planned": ("1", "2", "3"),
+    "target": "xyz",
+    "target_velocity": "xyz",
+    "v_att": "xyz",
+    "v_rep": "xyz",
 }
 
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -106,27 +128,39 @@ class Recorder:
         plan = tick.plan
         has_obstacle = tick.clearance_true is not None
         scalars = {
-            "k": int(tick.k), "t": float(tick.t), "measured": measured,
+            "k": int(tick.k),
+            "t": float(tick.t),
+            "measured": measured,
             "nis": float(tick.nis) if measured and tick.nis is not None else 0.0,
-            "nees": float(tick.nees), "has_obstacle": has_obstacle,
-            "clearance_true": _opt(tick.clearance_true), "clearance_xi": _opt(tick.clearance_xi),
-            "collision": bool(tick.collision), "converged": bool(tick.converged),
-            "tip_sigma": float(tick.tip_sigma), "windowed_nis": _opt(tick.windowed_nis),
-            "observability_cond": float(tick.observability_cond), "saturated": bool(tick.saturated),
+            "nees": float(tick.nees),
+            "has_obstacle": has_obstacle,
+            "clearance_true": _opt(tick.clearance_true),
+            "clearance_xi": _opt(tick.clearance_xi),
+            "collision": bool(tick.collision),
+            "converged": bool(tick.converged),
+            "tip_sigma": float(tick.tip_sigma),
+            "windowed_nis": _opt(tick.windowed_nis),
+            "observability_cond": float(tick.observability_cond),
+            "saturated": bool(tick.saturated),
             "nonfinite": bool(tick.nonfinite),
             "active_psp": -1 if plan.active_psp is None else int(plan.active_psp),
             "active_xi": _opt(plan.active_xi),
         }
         vectors = {
-            "q_true": _vec(tick.q_true), "q_prior": _vec(tick.q_prior), "q_est": _vec(tick.q_est),
+            "q_true": _vec(tick.q_true),
+            "q_prior": _vec(tick.q_prior),
+            "q_est": _vec(tick.q_est),
             "P_diag": (float(tick.P[0, 0]), float(tick.P[1, 1]), float(tick.P[2, 2])),
-            "tip_true": _vec(tick.tip_true), "tip_est": _vec(tick.tip_est),
+            "tip_true": _vec(tick.tip_true),
+            "tip_est": _vec(tick.tip_est),
             "tip_meas": _vec(tick.tip_meas) if measured else _ZERO3,
             "innovation": _vec(tick.innovation) if measured and tick.innovation is not None else _ZERO3,
-            "u": _vec(tick.u), "u_planned": _vec(tick.u_planned),
+            "u": _vec(tick.u),
+            "u_planned": _vec(tick.u_planned),
             "target": _vec(tick.target) if tick.target is not None else (_NAN,) * 3,
             "target_velocity": _vec(tick.target_velocity) if tick.target_velocity is not None else _ZERO3,
-            "v_att": _vec(plan.v_att), "v_rep": _vec(plan.v_rep),
+            "v_att": _vec(plan.v_att),
+            "v_rep": _vec(plan.v_rep),
         }
         for name, value in scalars.items():
             rows[name].append(value)
@@ -135,7 +169,7 @@ class Recorder:
         rows["status"].append(str(plan.status))
         pos = np.asarray(tick.obstacle_positions, dtype=float).reshape(-1, 3)
         rad = np.asarray(tick.obstacle_radii, dtype=float).reshape(-1)
-        self._obstacles.append(tuple((*_vec(p), float(r)) for p, r in zip(pos, rad)))
+        self._obstacles.append(tuple((*_vec(p), float(r)) for p, r in zip(pos, rad, strict=True)))
 
     def n_obstacles(self) -> int:
         """The most obstacles present in any recorded tick."""
@@ -208,7 +242,7 @@ class Recorder:
                 converted.append([repr(float(v)) for v in col])
             else:
                 converted.append([str(v) for v in col])
-        return names, list(zip(*converted))
+        return names, list(zip(*converted, strict=True))
 
     def save_csv(self, path) -> Path:
         """Write one header row of column names, then one row per tick (the
@@ -235,7 +269,7 @@ def read_csv(path) -> Dict[str, np.ndarray]:
     for i, row in enumerate(rows):
         if len(row) != len(names):
             raise ValueError(f"{path}: row {i + 2} has {len(row)} fields, the header {len(names)}")
-    columns = dict(zip(names, zip(*rows))) if rows else {name: () for name in names}
+    columns = dict(zip(names, zip(*rows, strict=True), strict=True)) if rows else {name: () for name in names}
     n = len(rows)
 
     def column(name: str, dtype) -> np.ndarray:
@@ -253,11 +287,21 @@ def read_csv(path) -> Dict[str, np.ndarray]:
         out[name] = np.stack([column(f"{name}_{s}", np.float64) for s in suffixes], axis=1).reshape(n, 3)
     out["status"] = np.array(columns.get("status", ()), dtype=np.str_).reshape(n)
     m = sum(1 for name in names if name.startswith("obstacle_") and name.endswith("_radius"))
-    out["obstacle_positions"] = np.stack(
-        [np.stack([column(f"obstacle_{j + 1}_{s}", np.float64) for s in "xyz"], axis=1) for j in range(m)],
-        axis=1).reshape(n, m, 3) if m else np.zeros((n, 0, 3))
-    out["obstacle_radii"] = np.stack([column(f"obstacle_{j + 1}_radius", np.float64) for j in range(m)],
-                                     axis=1).reshape(n, m) if m else np.zeros((n, 0))
-    out["obstacle_present"] = np.stack([column(f"obstacle_{j + 1}_present", np.bool_) for j in range(m)],
-                                       axis=1).reshape(n, m) if m else np.zeros((n, 0), dtype=bool)
+    out["obstacle_positions"] = (
+        np.stack(
+            [np.stack([column(f"obstacle_{j + 1}_{s}", np.float64) for s in "xyz"], axis=1) for j in range(m)], axis=1
+        ).reshape(n, m, 3)
+        if m
+        else np.zeros((n, 0, 3))
+    )
+    out["obstacle_radii"] = (
+        np.stack([column(f"obstacle_{j + 1}_radius", np.float64) for j in range(m)], axis=1).reshape(n, m)
+        if m
+        else np.zeros((n, 0))
+    )
+    out["obstacle_present"] = (
+        np.stack([column(f"obstacle_{j + 1}_present", np.bool_) for j in range(m)], axis=1).reshape(n, m)
+        if m
+        else np.zeros((n, 0), dtype=bool)
+    )
     return out

@@ -105,8 +105,21 @@ NAMED_PARTS = 6
 #: TOML's integer range (64-bit signed).
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
 
-_TOP_KEYS = ("name", "description", "duration", "dt", "seed", "planner",
-             "robot", "estimator", "sensor", "field", "safety", "target", "obstacles")
+_TOP_KEYS = (
+    "name",
+    "description",
+    "duration",
+    "dt",
+    "seed",
+    "planner",
+    "robot",
+    "estimator",
+    "sensor",
+    "field",
+    "safety",
+    "target",
+    "obstacles",
+)
 _TABLES = ("robot", "estimator", "sensor", "field", "safety", "target")
 
 
@@ -227,7 +240,9 @@ def _parse_obstacle(src, key, table) -> ObstacleSpec:
     if "waypoints" in table:
         for other in ("velocity", "position"):
             if other in table:
-                raise ScenarioError(src, f"{key}.{other}", "cannot be given together with waypoints (the waypoints define the motion)")
+                raise ScenarioError(
+                    src, f"{key}.{other}", "cannot be given together with waypoints (the waypoints define the motion)"
+                )
         with _named(src):
             waypoints = validation.check_value(f"{key}.waypoints", table["waypoints"])
         values["waypoints"] = waypoints
@@ -235,7 +250,9 @@ def _parse_obstacle(src, key, table) -> ObstacleSpec:
     return _parse_record(src, key, values, ObstacleSpec())
 
 
-def parse_scenario(mapping: Mapping[str, Any], source: str = "<scenario>", default_name: Optional[str] = None) -> Scenario:
+def parse_scenario(
+    mapping: Mapping[str, Any], source: str = "<scenario>", default_name: Optional[str] = None
+) -> Scenario:
     """Validate a TOML mapping (as :func:`tomllib.load` returns it) into a Scenario.
 
     ``source`` names the file in error messages; ``default_name`` is the
@@ -255,8 +272,13 @@ def parse_scenario(mapping: Mapping[str, Any], source: str = "<scenario>", defau
         for name in ("name", "description", "duration", "dt", "seed", "planner"):
             if name in mapping:
                 values[name] = validation.check_value(name, mapping[name])
-    parsers = {"robot": _parse_robot, "estimator": _parse_estimator, "sensor": _parse_sensor,
-               "field": _parse_field, "safety": _parse_safety}
+    parsers = {
+        "robot": _parse_robot,
+        "estimator": _parse_estimator,
+        "sensor": _parse_sensor,
+        "field": _parse_field,
+        "safety": _parse_safety,
+    }
     for name, parse in parsers.items():
         if name in mapping:
             values[name] = parse(src, mapping[name])
@@ -265,9 +287,13 @@ def parse_scenario(mapping: Mapping[str, Any], source: str = "<scenario>", defau
     if "obstacles" in mapping:
         obstacles = mapping["obstacles"]
         if not isinstance(obstacles, list):
-            raise ScenarioError(src, "obstacles", f"must be an array of tables ([[obstacles]] blocks); got {_kind(obstacles)}")
+            raise ScenarioError(
+                src, "obstacles", f"must be an array of tables ([[obstacles]] blocks); got {_kind(obstacles)}"
+            )
         if len(obstacles) > MAX_OBSTACLES:
-            raise ScenarioError(src, "obstacles", f"at most {MAX_OBSTACLES} obstacles are allowed; got {len(obstacles)}")
+            raise ScenarioError(
+                src, "obstacles", f"at most {MAX_OBSTACLES} obstacles are allowed; got {len(obstacles)}"
+            )
         values["obstacles"] = tuple(_parse_obstacle(src, f"obstacles[{i}]", o) for i, o in enumerate(obstacles))
     with _named(src):  # the rules that join tables: run length, circle period >= dt
         return validation.check_scenario(Scenario(**values))
@@ -291,7 +317,8 @@ def builtin_path(name: str):
 
 def _unknown_name_message(name: str) -> str:
     hint = _closest_hint(name, BUILTIN_NAMES)
-    return f"no such built-in scenario or file{hint} (built-ins: {', '.join(BUILTIN_NAMES)}; or give a path to a .toml file)"
+    builtins = ", ".join(BUILTIN_NAMES)
+    return f"no such built-in scenario or file{hint} (built-ins: {builtins}; or give a path to a .toml file)"
 
 
 def _read_toml(src: str, data: bytes) -> Mapping[str, Any]:
@@ -300,7 +327,7 @@ def _read_toml(src: str, data: bytes) -> Mapping[str, Any]:
     tables nested at most :data:`MAX_NESTING` deep, keys of at most
     :data:`MAX_KEY_CHARS` characters. Raises ScenarioError."""
     if data.startswith(codecs.BOM_UTF8):
-        data = data[len(codecs.BOM_UTF8):]
+        data = data[len(codecs.BOM_UTF8) :]
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -347,8 +374,9 @@ def _check_document(src: str, document: Mapping[str, Any]) -> None:
             if isinstance(value, dict):
                 for name in value:
                     if len(name) > MAX_KEY_CHARS:
-                        raise ScenarioError(src, key or None, f"a key of {len(name)} characters; "
-                                                              f"keys have at most {MAX_KEY_CHARS}")
+                        raise ScenarioError(
+                            src, key or None, f"a key of {len(name)} characters; keys have at most {MAX_KEY_CHARS}"
+                        )
             items = value.items() if isinstance(value, dict) else enumerate(value)
             for name, child in reversed(list(items)):
                 named = (_dotted(key, name), parts + 1) if parts < NAMED_PARTS else (key, parts)
@@ -381,8 +409,9 @@ def _read_regular_file(src: str, path: Path) -> bytes:
         if stat.S_ISDIR(info.st_mode):
             raise ScenarioError(src, None, "is a directory, not a scenario file")
         if not stat.S_ISREG(info.st_mode):
-            raise ScenarioError(src, None, f"not a regular file ({_file_kind(info.st_mode)}); "
-                                           f"a scenario must be a regular file")
+            raise ScenarioError(
+                src, None, f"not a regular file ({_file_kind(info.st_mode)}); a scenario must be a regular file"
+            )
         if info.st_size > MAX_FILE_BYTES:
             raise ScenarioError(src, None, _too_large(f"{info.st_size} bytes"))
         chunks, size = [], 0
@@ -403,8 +432,12 @@ def _read_regular_file(src: str, path: Path) -> bytes:
 
 def _file_kind(mode: int) -> str:
     """What a non-regular file is, for messages."""
-    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+    for test, kind in (
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
         if test(mode):
             return kind
     return "a special file"
@@ -472,12 +505,22 @@ def paper_preset(scenario: Scenario) -> Scenario:
     )
 
 
-def with_overrides(scenario: Scenario, source: str, *, seed: Optional[int] = None,
-                   planner: Optional[str] = None, duration: Optional[float] = None) -> Scenario:
+def with_overrides(
+    scenario: Scenario,
+    source: str,
+    *,
+    seed: Optional[int] = None,
+    planner: Optional[str] = None,
+    duration: Optional[float] = None,
+) -> Scenario:
     """Command-line overrides, validated like the file's keys (the key named in
     an error is the flag: ``--seed``, ``--planner``, ``--duration``)."""
     changes: dict = {}
-    for flag, name, value in (("--seed", "seed", seed), ("--planner", "planner", planner), ("--duration", "duration", duration)):
+    for flag, name, value in (
+        ("--seed", "seed", seed),
+        ("--planner", "planner", planner),
+        ("--duration", "duration", duration),
+    ):
         if value is not None:
             try:
                 changes[name] = validation.check_value(name, value)
@@ -521,7 +564,10 @@ def _toml_table(header: str, record) -> list:
 def dump_scenario(scenario: Scenario) -> str:
     """A complete TOML file for ``scenario``; ``parse_scenario`` of it gives
     the same Scenario back (floats are written with repr, exactly)."""
-    lines = [f"{k} = {_toml_value(getattr(scenario, k))}" for k in ("name", "description", "duration", "dt", "seed", "planner")]
+    lines = [
+        f"{k} = {_toml_value(getattr(scenario, k))}"
+        for k in ("name", "description", "duration", "dt", "seed", "planner")
+    ]
     for name in ("robot", "estimator", "sensor", "field", "safety"):
         lines += _toml_table(name, getattr(scenario, name))
     target = scenario.target

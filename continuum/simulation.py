@@ -35,6 +35,7 @@ from .world import OBSTACLE_MOTIONS, ObstacleTrack, obstacle_position_at, target
 # and are re-exported here for existing callers.
 __all__ = ["Simulation", "Tick", "ObstacleTrack", "OBSTACLE_MOTIONS", "target_at", "obstacle_position_at"]
 
+
 @dataclass(frozen=True)
 class Tick:
     """Everything one tick produced. Arrays are fresh copies."""
@@ -202,7 +203,9 @@ class Simulation:
         from where it is now) or 'dragged' (held where it is now)."""
         track = self._track(index)
         if not isinstance(motion, str) or motion not in OBSTACLE_MOTIONS:
-            raise ParameterError("obstacle motion", f"must be one of {', '.join(OBSTACLE_MOTIONS)}; got {validation.show(motion)}")
+            raise ParameterError(
+                "obstacle motion", f"must be one of {', '.join(OBSTACLE_MOTIONS)}; got {validation.show(motion)}"
+            )
         if motion == "velocity":
             v = track.spec.velocity if velocity is None else velocity
             track.move(validation.check_value(f"obstacles[{index}].velocity", v), self.t)
@@ -256,8 +259,15 @@ class Simulation:
         target, target_velocity = self.current_target()
         tip_true, z = self._sense()
         q_prior, gate = self._estimate(z)
-        inp = PlanInput(q_hat=self.ekf.x, P=self.ekf.P, target=target, target_velocity=target_velocity,
-                        obstacles=obstacles, dt=sc.dt, converged=gate.converged)
+        inp = PlanInput(
+            q_hat=self.ekf.x,
+            P=self.ekf.P,
+            target=target,
+            target_velocity=target_velocity,
+            obstacles=obstacles,
+            dt=sc.dt,
+            converged=gate.converged,
+        )
         plan, u_planned, nonfinite = self._plan(inp)
         u = np.clip(u_planned, -sc.robot.speed_max, sc.robot.speed_max)
         tick = self._measure_truth(inp, q_prior, gate, tip_true, z, plan, u, u_planned, nonfinite)
@@ -300,8 +310,11 @@ class Simulation:
         except (np.linalg.LinAlgError, FloatingPointError, ValueError):
             zero = np.zeros(3)
             psp_points = kinematics.position(inp.q_hat, np.asarray(sc.field.psp), sc.robot.d)
-            return PlanResult(u=zero, v_att=zero, v_rep=zero, psp_points=psp_points,
-                              status="stopped: planner failed"), zero, True
+            return (
+                PlanResult(u=zero, v_att=zero, v_rep=zero, psp_points=psp_points, status="stopped: planner failed"),
+                zero,
+                True,
+            )
 
     def _actuate(self, u: np.ndarray) -> np.ndarray:
         """4. The truth moves: q_{k+1} = q_k + dt u (+ tendon-length noise),
@@ -312,26 +325,52 @@ class Simulation:
             q_next = q_next + robot.process_sigma * self._rng_process.standard_normal(3)
         return np.clip(q_next, robot.q_min, robot.q_max)
 
-    def _measure_truth(self, inp: PlanInput, q_prior, gate: Convergence, tip_true, z, plan: PlanResult,
-                       u: np.ndarray, u_planned: np.ndarray, nonfinite: bool) -> Tick:
+    def _measure_truth(
+        self,
+        inp: PlanInput,
+        q_prior,
+        gate: Convergence,
+        tip_true,
+        z,
+        plan: PlanResult,
+        u: np.ndarray,
+        u_planned: np.ndarray,
+        nonfinite: bool,
+    ) -> Tick:
         """The tick's record, its metrics taken on the truth at t."""
         robot = self._scenario.robot
         q_est, P = inp.q_hat, inp.P
         centres, radii, h, clearance, clearance_xi = self._clearances(inp.obstacles)
         return Tick(
-            k=self.k, t=self.t,
-            q_true=self.q_true.copy(), q_prior=q_prior, q_est=q_est, P=P,
-            tip_true=tip_true, tip_est=kinematics.position(q_est, 1.0, robot.d),
+            k=self.k,
+            t=self.t,
+            q_true=self.q_true.copy(),
+            q_prior=q_prior,
+            q_est=q_est,
+            P=P,
+            tip_true=tip_true,
+            tip_est=kinematics.position(q_est, 1.0, robot.d),
             tip_meas=None if z is None else z.copy(),
-            innovation=self.ekf.innovation, nis=self.ekf.nis, nees=_nees(q_est - self.q_true, P),
-            u=u, u_planned=u_planned, plan=plan,
-            target=inp.target, target_velocity=inp.target_velocity,
-            obstacle_positions=centres, obstacle_radii=radii,
-            clearance_true=clearance, clearance_xi=clearance_xi, obstacle_clearances=h,
+            innovation=self.ekf.innovation,
+            nis=self.ekf.nis,
+            nees=_nees(q_est - self.q_true, P),
+            u=u,
+            u_planned=u_planned,
+            plan=plan,
+            target=inp.target,
+            target_velocity=inp.target_velocity,
+            obstacle_positions=centres,
+            obstacle_radii=radii,
+            clearance_true=clearance,
+            clearance_xi=clearance_xi,
+            obstacle_clearances=h,
             collision=bool(clearance is not None and clearance < 0.0),
-            converged=gate.converged, tip_sigma=gate.tip_sigma, windowed_nis=gate.windowed_nis,
+            converged=gate.converged,
+            tip_sigma=gate.tip_sigma,
+            windowed_nis=gate.windowed_nis,
             observability_cond=_condition(kinematics.jacobian(q_est, 1.0, robot.d)),
-            saturated=bool(np.any(u != u_planned)), nonfinite=nonfinite,
+            saturated=bool(np.any(u != u_planned)),
+            nonfinite=nonfinite,
         )
 
     def _clearances(self, obstacles: Sequence[ObstacleState]):

@@ -78,7 +78,7 @@ MAX_OBSTACLES = 64
 #: Most rows of an obstacle's waypoints.
 MAX_WAYPOINTS = 10_000
 #: Seeds are 0 <= seed < MAX_SEED (a 63-bit integer).
-MAX_SEED = 2 ** 63
+MAX_SEED = 2**63
 #: Every coordinate of a position (target, obstacle, circle centre) lies in
 #: [-POSITION_LIMIT, POSITION_LIMIT] m: a few metres around the base.
 POSITION_LIMIT = 5.0
@@ -178,9 +178,15 @@ RULES: Mapping[str, Rule] = {
 _SAFETY_DEFAULT_RULE = Rule("real", 0.0, 1e6)
 
 #: The record class of each table, for :func:`check_record` / :func:`check_changes`.
-_RECORDS = {"robot": RobotParams, "estimator": EstimatorParams, "sensor": SensorParams,
-            "field": FieldParams, "safety": SafetyParams, "target.circle": CircleTarget,
-            "obstacles": ObstacleSpec}
+_RECORDS = {
+    "robot": RobotParams,
+    "estimator": EstimatorParams,
+    "sensor": SensorParams,
+    "field": FieldParams,
+    "safety": SafetyParams,
+    "target.circle": CircleTarget,
+    "obstacles": ObstacleSpec,
+}
 
 
 # --------------------------------------------------------------------------
@@ -208,7 +214,7 @@ def kind_of(value) -> str:
 
 def show(value) -> str:
     """A short repr (an integer too long to print is described by its size)."""
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** 30:
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
         return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
     try:
         text = repr(value)
@@ -248,7 +254,10 @@ def rule_text(key: str) -> str:
     if rule.kind == "psp":
         return f"1 to {rule.size} numbers xi, each in {_interval(rule)} (1 = tip)"
     if rule.kind == "waypoints":
-        return f"1 to {rule.size} rows [t, x, y, z], t strictly increasing in {_interval(rule)} s, positions as obstacles.position"
+        return (
+            f"1 to {rule.size} rows [t, x, y, z], t strictly increasing in {_interval(rule)} s, "
+            "positions as obstacles.position"
+        )
     if rule.kind == "x0":
         return f'"random" or 3 tendon lengths {rule.what}, each in {_interval(rule)}{unit}'
     if rule.kind == "circle":
@@ -262,7 +271,7 @@ def rule_for(key: str) -> Rule:
     if generic in RULES:
         return RULES[generic]
     if generic.startswith("safety."):
-        name = generic[len("safety."):]
+        name = generic[len("safety.") :]
         fields = {f.name: f for f in dataclasses.fields(SafetyParams)}
         if name in fields:
             return Rule("bool") if isinstance(fields[name].default, bool) else _SAFETY_DEFAULT_RULE
@@ -343,22 +352,29 @@ def _covariance(key: str, value, rule: Rule):
             shape = "rows of lengths " + ", ".join(str(len(r)) for r in rows) if lists else f"{len(rows)} entries"
             raise ParameterError(key, f"must be {what}; got {shape}")
         anything = Rule("real", -math.inf, math.inf)
-        stored = tuple(tuple(_real(f"{key}[{i}][{j}]", v, anything) for j, v in enumerate(row))
-                       for i, row in enumerate(rows))
+        stored = tuple(
+            tuple(_real(f"{key}[{i}][{j}]", v, anything) for j, v in enumerate(row)) for i, row in enumerate(rows)
+        )
         matrix = np.array(stored)
         if not np.allclose(matrix, matrix.T, rtol=1e-9, atol=0.0):
             raise ParameterError(key, f"must be symmetric; got {show(stored)}")
     lo, hi = rule.lo, rule.hi
     biggest = float(np.max(np.abs(matrix)))
     if biggest > hi:  # before the eigenvalues, which could overflow
-        raise ParameterError(key, f"eigenvalues must lie in [{_num(lo)}, {_num(hi)}] m^2 (a std from 1e-12 m to 1 m); "
-                                  f"got an entry of {biggest:.3g}")
+        raise ParameterError(
+            key,
+            f"eigenvalues must lie in [{_num(lo)}, {_num(hi)}] m^2 (a std from 1e-12 m to 1 m); "
+            f"got an entry of {biggest:.3g}",
+        )
     eig = np.linalg.eigvalsh(matrix)
     if not eig[0] > 0.0:
         raise ParameterError(key, f"must be positive definite; got {show(stored)} (smallest eigenvalue {eig[0]:.3g})")
     if eig[0] < lo or eig[-1] > hi:
-        raise ParameterError(key, f"eigenvalues must lie in [{_num(lo)}, {_num(hi)}] m^2 (a std from 1e-12 m to 1 m); "
-                                  f"got {eig[0]:.3g} .. {eig[-1]:.3g}")
+        raise ParameterError(
+            key,
+            f"eigenvalues must lie in [{_num(lo)}, {_num(hi)}] m^2 (a std from 1e-12 m to 1 m); "
+            f"got {eig[0]:.3g} .. {eig[-1]:.3g}",
+        )
     return stored
 
 
@@ -387,12 +403,16 @@ def _waypoints(key: str, value, rule: Rule):
             got = f"{len(row)} numbers" if isinstance(row, (list, tuple)) else kind_of(row)
             raise ParameterError(f"{key}[{i}]", f"must be a row [t, x, y, z] of 4 numbers; got {got}")
         t = _real(f"{key}[{i}][0]", row[0], time)
-        xyz = tuple(_real(f"{key}[{i}][{j}]", v, dataclasses.replace(_POSITION, kind="real"))
-                    for j, v in enumerate(row[1:], start=1))
+        xyz = tuple(
+            _real(f"{key}[{i}][{j}]", v, dataclasses.replace(_POSITION, kind="real"))
+            for j, v in enumerate(row[1:], start=1)
+        )
         rows.append((t,) + xyz)
     for i in range(1, len(rows)):
         if not rows[i][0] > rows[i - 1][0]:
-            raise ParameterError(f"{key}[{i}]", f"times must increase strictly; t = {rows[i][0]!r} follows t = {rows[i - 1][0]!r}")
+            raise ParameterError(
+                f"{key}[{i}]", f"times must increase strictly; t = {rows[i][0]!r} follows t = {rows[i - 1][0]!r}"
+            )
     return tuple(rows)
 
 
@@ -435,7 +455,9 @@ def check_value(key: str, value) -> Any:
                 raise ParameterError(key, f'must be "random" or 3 tendon lengths [l1, l2, l3] (m); got {show(value)}')
             return value
         if not isinstance(value, (list, tuple, np.ndarray)):
-            raise ParameterError(key, f'must be "random" or 3 tendon lengths [l1, l2, l3] (m); got {show(value)} ({kind_of(value)})')
+            raise ParameterError(
+                key, f'must be "random" or 3 tendon lengths [l1, l2, l3] (m); got {show(value)} ({kind_of(value)})'
+            )
         return _vector(key, value, dataclasses.replace(rule, kind="vector"))
     if kind == "circle":
         period = _real(key, value, rule)
@@ -476,12 +498,17 @@ def _check_robot(robot: RobotParams, prefix: str, given) -> None:
         if not robot.q_min <= length <= robot.q_max:
             bound = "q_min" if length < robot.q_min else "q_max"
             key = f"{prefix}.q0" if "q0" in given or bound not in given else f"{prefix}.{bound}"
-            raise ParameterError(key, f"q0[{i}] = {length!r} is outside [q_min, q_max] = [{robot.q_min!r}, {robot.q_max!r}]")
+            raise ParameterError(
+                key, f"q0[{i}] = {length!r} is outside [q_min, q_max] = [{robot.q_min!r}, {robot.q_max!r}]"
+            )
     bend = 2.0 * (robot.q_max - robot.q_min) / (3.0 * robot.d)
     if bend > MAX_BEND:
         name = next((n for n in ("d", "q_max", "q_min") if n in given), "d")
-        raise ParameterError(f"{prefix}.{name}", f"the length limits allow a bend of 2 (q_max - q_min) / (3 d) = {bend:.3g} rad; "
-                                                 f"at most {MAX_BEND:.4g} rad (one full turn)")
+        raise ParameterError(
+            f"{prefix}.{name}",
+            f"the length limits allow a bend of 2 (q_max - q_min) / (3 d) = {bend:.3g} rad; "
+            f"at most {MAX_BEND:.4g} rad (one full turn)",
+        )
 
 
 def _check_obstacle(obstacle: ObstacleSpec, prefix: str, given) -> None:
@@ -490,10 +517,15 @@ def _check_obstacle(obstacle: ObstacleSpec, prefix: str, given) -> None:
     if obstacle.waypoints is None:
         return
     if tuple(obstacle.position) != tuple(obstacle.waypoints[0][1:]):
-        raise ParameterError(f"{prefix}.position", f"must be the first waypoint's position {obstacle.waypoints[0][1:]!r} "
-                                                   f"when waypoints are given; got {obstacle.position!r}")
+        raise ParameterError(
+            f"{prefix}.position",
+            f"must be the first waypoint's position {obstacle.waypoints[0][1:]!r} "
+            f"when waypoints are given; got {obstacle.position!r}",
+        )
     if any(obstacle.velocity):
-        raise ParameterError(f"{prefix}.velocity", "cannot be given together with waypoints (the waypoints define the motion)")
+        raise ParameterError(
+            f"{prefix}.velocity", "cannot be given together with waypoints (the waypoints define the motion)"
+        )
 
 
 _CROSS_RULES = {"robot": _check_robot, "obstacles": _check_obstacle}
@@ -549,7 +581,9 @@ def _check_target(target, dt: float):
         return target
     circle = check_record("target.circle", target.circle)
     if abs(circle.period) < dt:
-        raise ParameterError("target.circle.period", f"must be at least dt = {dt!r} s in magnitude; got {circle.period!r}")
+        raise ParameterError(
+            "target.circle.period", f"must be at least dt = {dt!r} s in magnitude; got {circle.period!r}"
+        )
     return TargetSpec(circle=circle)
 
 
@@ -557,7 +591,9 @@ def check_run_length(duration: float, dt: float, key: str = "duration") -> None:
     """duration / dt must give at least one tick and at most MAX_STEPS."""
     steps = duration / dt
     if steps > MAX_STEPS:
-        raise ParameterError(key, f"duration {duration!r} s at dt = {dt!r} s gives {steps:.3g} steps; at most {MAX_STEPS} are allowed")
+        raise ParameterError(
+            key, f"duration {duration!r} s at dt = {dt!r} s gives {steps:.3g} steps; at most {MAX_STEPS} are allowed"
+        )
     if round(steps) < 1:
         raise ParameterError(key, f"duration {duration!r} s is shorter than one tick (dt = {dt!r} s)")
 
@@ -568,14 +604,20 @@ def check_scenario(scenario: Scenario) -> Scenario:
     returns the scenario in normal form (floats, tuples). Raises ParameterError."""
     if not isinstance(scenario, Scenario):
         raise ParameterError("scenario", f"must be a Scenario; got {show(scenario)} ({kind_of(scenario)})")
-    top = {name: check_value(name, getattr(scenario, name))
-           for name in ("name", "description", "duration", "dt", "seed", "planner")}
-    tables = {name: check_record(name, getattr(scenario, name))
-              for name in ("robot", "estimator", "sensor", "field", "safety")}
+    top = {
+        name: check_value(name, getattr(scenario, name))
+        for name in ("name", "description", "duration", "dt", "seed", "planner")
+    }
+    tables = {
+        name: check_record(name, getattr(scenario, name))
+        for name in ("robot", "estimator", "sensor", "field", "safety")
+    }
     check_run_length(top["duration"], top["dt"])
     obstacles = scenario.obstacles
     if not isinstance(obstacles, (tuple, list)):
-        raise ParameterError("obstacles", f"must be a tuple of ObstacleSpec; got {show(obstacles)} ({kind_of(obstacles)})")
+        raise ParameterError(
+            "obstacles", f"must be a tuple of ObstacleSpec; got {show(obstacles)} ({kind_of(obstacles)})"
+        )
     if len(obstacles) > MAX_OBSTACLES:
         raise ParameterError("obstacles", f"at most {MAX_OBSTACLES} obstacles are allowed; got {len(obstacles)}")
     checked = tuple(check_record(f"obstacles[{i}]", o) for i, o in enumerate(obstacles))

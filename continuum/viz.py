@@ -234,7 +234,9 @@ def sphere_wireframe(radius: float, n_lat: int = 5, n_lon: int = 6, n_seg: int =
     t = np.linspace(0.0, 2.0 * np.pi, n_seg + 1)
     circles = []
     for lat in np.linspace(-np.pi / 2, np.pi / 2, n_lat + 2)[1:-1]:
-        circles.append(np.stack([r * np.cos(lat) * np.cos(t), r * np.cos(lat) * np.sin(t), np.full_like(t, r * np.sin(lat))], -1))
+        circles.append(
+            np.stack([r * np.cos(lat) * np.cos(t), r * np.cos(lat) * np.sin(t), np.full_like(t, r * np.sin(lat))], -1)
+        )
     for lon in np.arange(n_lon) * np.pi / n_lon:
         circles.append(np.stack([r * np.cos(t) * np.cos(lon), r * np.cos(t) * np.sin(lon), r * np.sin(t)], -1))
     return np.concatenate([np.stack([c[:-1], c[1:]], axis=1) for c in circles])

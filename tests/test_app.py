@@ -3,13 +3,11 @@ thread, parameter changes through the GUI's own paths, recordings, the CLI."""
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 

@@ -16,11 +16,21 @@ from continuum import scenarios
 from continuum.cli import main
 
 ISSUE_KEYS = {
-    "scenario": str, "planner": str, "steps": int, "dt": float, "wall_s": float, "collisions": int,
-    "min_clearance_m": (float, type(None)), "tip_error_final_m": (float, type(None)),
-    "tracking_rmse_m": (float, type(None)), "tip_estimate_settle_s": (float, type(None)),
-    "state_estimate_settle_s": (float, type(None)), "tip_estimate_rmse_m": (float, type(None)),
-    "nees_mean": (float, type(None)), "nis_mean": (float, type(None)), "nonfinite_steps": int,
+    "scenario": str,
+    "planner": str,
+    "steps": int,
+    "dt": float,
+    "wall_s": float,
+    "collisions": int,
+    "min_clearance_m": (float, type(None)),
+    "tip_error_final_m": (float, type(None)),
+    "tracking_rmse_m": (float, type(None)),
+    "tip_estimate_settle_s": (float, type(None)),
+    "state_estimate_settle_s": (float, type(None)),
+    "tip_estimate_rmse_m": (float, type(None)),
+    "nees_mean": (float, type(None)),
+    "nis_mean": (float, type(None)),
+    "nonfinite_steps": int,
 }
 #: Keys that depend on the machine, not on the seed.
 TIMING_KEYS = {"wall_s", "steps_per_s"}
@@ -47,7 +57,7 @@ def test_list_names_every_builtin_with_its_description():
     assert status == 0 and err == ""
     lines = out.splitlines()
     assert [line.split()[0] for line in lines] == list(scenarios.builtin_names())
-    for line, name in zip(lines, scenarios.builtin_names()):
+    for line, name in zip(lines, scenarios.builtin_names(), strict=True):
         assert line.split(None, 1)[1] == scenarios.describe(name)
 
 
@@ -99,7 +109,9 @@ def test_out_writes_timeseries_figures_and_summary(tmp_path):
     from continuum import figures
 
     out = tmp_path / "run" / "nested"
-    status, stdout, err = run_cli("run", "obstacle-tip", "--planner", "paper", "--duration", "2", "--out", str(out), "--json")
+    status, stdout, err = run_cli(
+        "run", "obstacle-tip", "--planner", "paper", "--duration", "2", "--out", str(out), "--json"
+    )
     assert status == 0, err
     summary = json.loads(stdout)
     assert json.loads((out / "summary.json").read_text()) == summary
@@ -127,8 +139,12 @@ def test_out_that_cannot_be_created(tmp_path):
 @pytest.mark.slow
 def test_console_script_and_module_agree(tmp_path):
     """The real entry point, as a user runs it (stdout one JSON line, stderr quiet)."""
-    proc = subprocess.run([sys.executable, "-m", "continuum", "run", "zero-input", "--duration", "0.5", "--json"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "continuum", "run", "zero-input", "--duration", "0.5", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     s = json.loads(proc.stdout)
@@ -145,8 +161,10 @@ def test_a_failure_inside_the_loop_is_one_line(monkeypatch):
     monkeypatch.delenv("CONTINUUM_SIM_TRACEBACK", raising=False)
     status, out, err = run_cli("run", "zero-input", "--json")
     assert status == 1 and out == ""
-    assert err.splitlines() == ["continuum-sim: error: zero-input: the simulation failed at t = 0.000 s: ValueError: "
-                                "array must not contain infs or NaNs (set CONTINUUM_SIM_TRACEBACK=1 for the traceback)"]
+    assert err.splitlines() == [
+        "continuum-sim: error: zero-input: the simulation failed at t = 0.000 s: ValueError: "
+        "array must not contain infs or NaNs (set CONTINUUM_SIM_TRACEBACK=1 for the traceback)"
+    ]
 
 
 def test_progress_line_updates_in_place_on_a_terminal(monkeypatch):
@@ -192,10 +210,14 @@ def test_out_into_a_foreign_non_empty_directory_needs_overwrite(tmp_path):
     status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(tmp_path))
     assert status == 2 and out == ""
     assert len(err.splitlines()) == 1
-    assert err.startswith(f"continuum-sim: error: --out: {str(tmp_path)!r} is not empty and is not an earlier "
-                          f"output of continuum-sim (no .continuum-sim file); give --overwrite")
+    assert err.startswith(
+        f"continuum-sim: error: --out: {str(tmp_path)!r} is not empty and is not an earlier "
+        f"output of continuum-sim (no .continuum-sim file); give --overwrite"
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
-    status, out, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(tmp_path), "--overwrite", "--json")
+    status, out, err = run_cli(
+        "run", "zero-input", "--duration", "0.1", "--out", str(tmp_path), "--overwrite", "--json"
+    )
     assert status == 0, err
     assert mine.read_text() == "keep"
     assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 4
@@ -236,4 +258,6 @@ def test_help_documents_the_marker_file(capsys):
     status, _, _ = run_cli("run", "--help")  # argparse prints the help on sys.stdout
     assert status == 0
     text = " ".join(capsys.readouterr().out.split())
-    assert "--overwrite" in text and "a non-empty directory without .continuum-sim is refused unless --overwrite" in text
+    assert (
+        "--overwrite" in text and "a non-empty directory without .continuum-sim is refused unless --overwrite" in text
+    )

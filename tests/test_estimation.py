@@ -122,6 +122,7 @@ def test_bad_measurement_or_input_is_rejected_and_state_unchanged():
     # the rejected u left nothing behind; the rejected z came after a predict
     assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))
     np.testing.assert_allclose(ekf.x, x, atol=1e-15)
+    np.testing.assert_allclose(ekf.P, P + 1e-10 * np.eye(3), rtol=1e-12)  # one predict: P + Q
 
 
 # ---- closed loop ----------------------------------------------------------------------
@@ -254,6 +255,6 @@ def test_paper_r_with_paper_noise_gives_small_nis():
 @pytest.mark.parametrize("P0, R", [(1e300, 1e-8), (1e-4, 1e-300), (1e-300, 1e-300)])
 def test_absurd_covariances_never_put_nan_in_the_state(P0, R):
     ekf = TendonEKF([0.1, 0.1, 0.1], P0, 1e-10, R, DT, D, iterations=5)
-    for k in range(5):
+    for _ in range(5):
         ekf.step([0.001, 0.0, -0.001], [0.001, 0.002, 0.099])
         assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))

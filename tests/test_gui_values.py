@@ -138,7 +138,9 @@ BAD_UPDATES = [
 ]
 
 
-@pytest.mark.parametrize("what,get,updates", BAD_UPDATES, ids=[f"{w}-{sorted(u.items())!r:.40}" for w, get, u in BAD_UPDATES])
+@pytest.mark.parametrize(
+    "what,get,updates", BAD_UPDATES, ids=[f"{w}-{sorted(u.items())!r:.40}" for w, get, u in BAD_UPDATES]
+)
 def test_a_refused_update_reaches_nothing(app, client, what, get, updates):
     g = app.gui
     handle = get(g)

@@ -148,7 +148,9 @@ def test_straight_pose_closed_form():
         [[0, 2.154, -2.154], [-2.488, 1.244, 1.244], [1 / 3, 1 / 3, 1 / 3]],
         atol=1e-3,
     )
-    np.testing.assert_allclose(K.transform(STRAIGHT, 1.0, D), np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.1], [0, 0, 0, 1]]), atol=1e-15)
+    np.testing.assert_allclose(
+        K.transform(STRAIGHT, 1.0, D), np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.1], [0, 0, 0, 1]]), atol=1e-15
+    )
 
 
 @pytest.mark.parametrize("delta", np.logspace(-13, -3, 11))
@@ -241,7 +243,9 @@ def test_twist_free_frame_is_paper_frame_turned_about_the_tangent():
         _, phi, _ = K.config_from_tendons(q, D)
         c, s = math.cos(-phi), math.sin(-phi)
         Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-        np.testing.assert_allclose(K.transform(q, 0.8, D, twist_free=True)[:3, :3], K.transform(q, 0.8, D)[:3, :3] @ Rz, atol=1e-14)
+        np.testing.assert_allclose(
+            K.transform(q, 0.8, D, twist_free=True)[:3, :3], K.transform(q, 0.8, D)[:3, :3] @ Rz, atol=1e-14
+        )
 
 
 def test_segments_compose_by_transforms():
@@ -258,7 +262,7 @@ def test_segments_compose_by_transforms():
 
 
 def test_observability_matrix_and_straight_pose():
-    O, rank, cond = K.observability(STRAIGHT, D)
+    O, rank, cond = K.observability(STRAIGHT, D)  # noqa: E741 (the paper's symbol)
     J = K.jacobian(STRAIGHT, 1.0, D)
     np.testing.assert_array_equal(O, np.vstack([J, J, J]))
     assert rank == 3  # Proposition 1 says this pose is unobservable; it is not
@@ -269,7 +273,7 @@ def test_observability_matrix_and_straight_pose():
 
 def test_observability_batch():
     qs = np.array(bent_configs(4, seed=7))
-    O, rank, cond = K.observability(qs, D)
+    O, rank, cond = K.observability(qs, D)  # noqa: E741 (the paper's symbol)
     assert O.shape == (4, 9, 3) and rank.shape == (4,) and cond.shape == (4,)
     assert np.all(rank == 3)
     np.testing.assert_allclose(cond, [np.linalg.cond(K.jacobian(q, 1.0, D)) for q in qs], rtol=1e-10)

@@ -76,8 +76,11 @@ def test_a_fifo_is_refused_without_blocking(tmp_path):
     fifo = tmp_path / "pipe.toml"
     os.mkfifo(fifo)
     with _hang_guard(CASE_TIMEOUT_S, "load_scenario(FIFO)"):
-        with pytest.raises(ScenarioError, match=rf"^{re.escape(str(fifo))}: not a regular file \(a FIFO\); "
-                                                r"a scenario must be a regular file$"):
+        with pytest.raises(
+            ScenarioError,
+            match=rf"^{re.escape(str(fifo))}: not a regular file \(a FIFO\); "
+            r"a scenario must be a regular file$",
+        ):
             load_scenario(fifo)
 
 
@@ -140,8 +143,11 @@ def test_one_mebibyte_is_read_and_one_byte_more_is_refused(tmp_path):
     assert exact.stat().st_size == MAX_FILE_BYTES == 1 << 20
     assert load_scenario(exact).name == "big"
     over = _write(tmp_path, head + b"x" * (MAX_FILE_BYTES - len(head)) + b"\n", "over.toml")
-    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(over))}: too large: {MAX_FILE_BYTES + 1} bytes; "
-                                            rf"a scenario file may be at most {MAX_FILE_BYTES} bytes \(1 MiB\)$"):
+    with pytest.raises(
+        ScenarioError,
+        match=rf"^{re.escape(str(over))}: too large: {MAX_FILE_BYTES + 1} bytes; "
+        rf"a scenario file may be at most {MAX_FILE_BYTES} bytes \(1 MiB\)$",
+    ):
         load_scenario(over)
 
 
@@ -192,8 +198,11 @@ def _nested(kind: str, depth: int) -> str:
 @pytest.mark.parametrize("kind", ["arrays", "inline-tables"])
 def test_deep_nesting_is_one_line(tmp_path, depth, kind):
     path = _write(tmp_path, f"x = {_nested(kind, depth)}\n")
-    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(path))}: (x[.\[][^ ]*: )?arrays or tables nested "
-                                            rf"more than {MAX_NESTING} levels deep$"):
+    with pytest.raises(
+        ScenarioError,
+        match=rf"^{re.escape(str(path))}: (x[.\[][^ ]*: )?arrays or tables nested "
+        rf"more than {MAX_NESTING} levels deep$",
+    ):
         load_scenario(path)
 
 
@@ -207,44 +216,60 @@ def test_nesting_at_the_limit_reaches_the_validator(tmp_path):
 
 def test_deep_table_headers_name_the_key(tmp_path):
     path = _write(tmp_path, "[" + ".".join(["t"] * 1000) + "]\n")
-    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(path))}: t(\.t){{{NAMED_PARTS - 1}}}: arrays or "
-                                            rf"tables nested more than {MAX_NESTING} levels deep$"):
+    with pytest.raises(
+        ScenarioError,
+        match=rf"^{re.escape(str(path))}: t(\.t){{{NAMED_PARTS - 1}}}: arrays or "
+        rf"tables nested more than {MAX_NESTING} levels deep$",
+    ):
         load_scenario(path)
 
 
 def test_a_long_key_is_refused_without_echoing_it(tmp_path):
     path = _write(tmp_path, "[robot]\n" + "k" * 100_000 + " = 1\n")
-    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(path))}: robot: a key of 100000 characters; "
-                                            rf"keys have at most {MAX_KEY_CHARS}$"):
+    with pytest.raises(
+        ScenarioError,
+        match=rf"^{re.escape(str(path))}: robot: a key of 100000 characters; "
+        rf"keys have at most {MAX_KEY_CHARS}$",
+    ):
         load_scenario(path)
 
 
-@pytest.mark.parametrize("token,key", [
-    ("9" * 5000, None),                        # beyond Python's int-string limit: tomllib cannot read it
-    ("1" * 4301, None),
-    ("9223372036854775808", "seed"),           # 2**63: one past TOML's range
-    ("-9223372036854775809", "seed"),
-    ("0x" + "f" * 3000, "seed"),               # hexadecimal has no digit limit in Python
-])
+@pytest.mark.parametrize(
+    "token,key",
+    [
+        ("9" * 5000, None),  # beyond Python's int-string limit: tomllib cannot read it
+        ("1" * 4301, None),
+        ("9223372036854775808", "seed"),  # 2**63: one past TOML's range
+        ("-9223372036854775809", "seed"),
+        ("0x" + "f" * 3000, "seed"),  # hexadecimal has no digit limit in Python
+    ],
+)
 def test_huge_integers_are_one_line(tmp_path, token, key):
     path = _write(tmp_path, f"seed = {token}\n")
-    prefix = re.escape(str(path)) + (f": {key}: integer out of range" if key else ": invalid TOML: an integer with "
-                                     "too many digits")
-    with pytest.raises(ScenarioError, match=rf"^{prefix}; TOML integers are 64-bit, from -9223372036854775808 "
-                                            rf"to 9223372036854775807$") as info:
+    prefix = re.escape(str(path)) + (
+        f": {key}: integer out of range" if key else ": invalid TOML: an integer with too many digits"
+    )
+    with pytest.raises(
+        ScenarioError,
+        match=rf"^{prefix}; TOML integers are 64-bit, from -9223372036854775808 "
+        rf"to 9223372036854775807$",
+    ) as info:
         load_scenario(path)
     assert len(str(info.value)) < 300  # the number itself is not echoed
 
 
 def test_the_largest_64_bit_integer_reaches_the_validator(tmp_path):
     path = _write(tmp_path, "seed = 9223372036854775807\n")
-    assert load_scenario(path).seed == 2 ** 63 - 1
+    assert load_scenario(path).seed == 2**63 - 1
 
 
 def test_an_integer_deep_in_an_array_is_named(tmp_path):
     path = _write(tmp_path, "[[obstacles]]\nwaypoints = [[0, 0, 0, 0], [1, 0, 0, 99999999999999999999]]\n")
-    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(path))}: obstacles\[0\]\.waypoints\[1\]\[3\]: "
-                                            r"integer out of range"):
+    with pytest.raises(
+        ScenarioError,
+        match=rf"^{re.escape(str(path))}: obstacles\[0\]\.waypoints\[1\]\[3\]: "
+        r"integer out of range",
+    ):
         load_scenario(path)
 
 
@@ -353,17 +378,52 @@ def _is_number(v) -> bool:
 #: The values every numeric key gets (including the extremes 1e300 and 5e-324).
 REQUIRED = (1e300, 5e-324)
 #: More extremes, one drawn per numeric key.
-EXTREMES = (-1e300, -5e-324, 1e-300, 0, 0.0, -1, -0.5, float("nan"), float("inf"), float("-inf"),
-            1.7976931348623157e308, 2 ** 63 - 1, -(2 ** 63), 1e20, Raw("1e400"), Raw("-0.0"), Raw("+nan"),
-            Raw("0x7fffffffffffffff"), Raw("1_000"))
+EXTREMES = (
+    -1e300,
+    -5e-324,
+    1e-300,
+    0,
+    0.0,
+    -1,
+    -0.5,
+    float("nan"),
+    float("inf"),
+    float("-inf"),
+    1.7976931348623157e308,
+    2**63 - 1,
+    -(2**63),
+    1e20,
+    Raw("1e400"),
+    Raw("-0.0"),
+    Raw("+nan"),
+    Raw("0x7fffffffffffffff"),
+    Raw("1_000"),
+)
 #: Values of the wrong kind.
-WRONG_TYPES = ("0.1", "", True, False, [], [1, 2], [[0.1]], {}, {"x": 1}, Raw("1979-05-27T07:32:00Z"),
-               Raw("07:32:00"), 0.5, 3, ["a", "b", "c"])
+WRONG_TYPES = (
+    "0.1",
+    "",
+    True,
+    False,
+    [],
+    [1, 2],
+    [[0.1]],
+    {},
+    {"x": 1},
+    Raw("1979-05-27T07:32:00Z"),
+    Raw("07:32:00"),
+    0.5,
+    3,
+    ["a", "b", "c"],
+)
 
 
 def _builtin_documents():
     """Every built-in scenario as a complete parsed document (every key set)."""
-    return {name: scenarios.tomllib.loads(scenarios.dump_scenario(load_scenario(name))) for name in scenarios.builtin_names()}
+    return {
+        name: scenarios.tomllib.loads(scenarios.dump_scenario(load_scenario(name)))
+        for name in scenarios.builtin_names()
+    }
 
 
 def generate_cases(seed: int = SEED):
@@ -398,8 +458,11 @@ def generate_cases(seed: int = SEED):
             add(f"{name}:without-{_key(path)}", _document(_deleted(doc, path)))
         for parent in rng.sample([p for p in _containers(doc) if isinstance(_get(doc, p), dict)] + [()], 3):
             extra = rng.choice(["bogus", "D", "radiuss", "x" * 60, "q0 "])
-            changed = _replaced(doc, parent + (extra,), rng.choice([1.0, "x", [1, 2, 3]])) if parent else \
-                dict(doc, **{extra: 1})
+            changed = (
+                _replaced(doc, parent + (extra,), rng.choice([1.0, "x", [1, 2, 3]]))
+                if parent
+                else dict(doc, **{extra: 1})
+            )
             add(f"{name}:extra-{_key(parent + (extra,))[:40]}", _document(changed), _key(parent + (extra,)))
 
     for depth in (MAX_NESTING + 1, 500, 1000, 3000, 100_000):
@@ -419,25 +482,33 @@ def generate_cases(seed: int = SEED):
     add("nesting:headers-x1000", ("[" + ".".join(["t"] * 1000) + "]\n").encode())
     add("nesting:array-of-tables-x1000", ("[[" + ".".join(["t"] * 1000) + "]]\n").encode())
 
-    for token, key in (("9" * 5000, None), ("1" * 4301, None), ("-" + "7" * 10_000, None),
-                       ("9223372036854775808", "seed"), ("-9223372036854775809", "seed"),
-                       ("0x" + "f" * 4000, "seed"), ("0o" + "7" * 5000, "seed"), ("0b1" + "0" * 64, "seed")):
+    for token, key in (
+        ("9" * 5000, None),
+        ("1" * 4301, None),
+        ("-" + "7" * 10_000, None),
+        ("9223372036854775808", "seed"),
+        ("-9223372036854775809", "seed"),
+        ("0x" + "f" * 4000, "seed"),
+        ("0o" + "7" * 5000, "seed"),
+        ("0b1" + "0" * 64, "seed"),
+    ):
         add(f"huge-int:seed={token[:12]}..({len(token)})", f"seed = {token}\n".encode(), key)
     for path in (("robot", "d"), ("obstacles", 0, "radius"), ("target", "position", 2), ("duration",)):
-        add(f"huge-int:{_key(path)}", _document(_replaced(docs["obstacle-tip"], path, 2 ** 64)), _key(path))
-        add(f"huge-int-digits:{_key(path)}",
-            _document(_replaced(docs["obstacle-tip"], path, Raw("1" * 5000))))
+        add(f"huge-int:{_key(path)}", _document(_replaced(docs["obstacle-tip"], path, 2**64)), _key(path))
+        add(f"huge-int-digits:{_key(path)}", _document(_replaced(docs["obstacle-tip"], path, Raw("1" * 5000))))
 
-    for name, doc in docs.items():
+    for name in docs:
         text = scenarios.dump_scenario(load_scenario(name)).encode()
         add(f"{name}:bom", codecs.BOM_UTF8 + text)
         add(f"{name}:bom-twice", codecs.BOM_UTF8 * 2 + text)
         add(f"{name}:utf-16", scenarios.dump_scenario(load_scenario(name)).encode("utf-16"))
-        for i in range(3):
+        for _ in range(3):
             at = rng.randrange(len(text))
-            junk = rng.choice([b"\xff", b"\xc3\x28", b"\xed\xa0\x80", b"\x80", b"\xe9", b"\x00", b"\xf8\x88\x80\x80\x80"])
+            junk = rng.choice(
+                [b"\xff", b"\xc3\x28", b"\xed\xa0\x80", b"\x80", b"\xe9", b"\x00", b"\xf8\x88\x80\x80\x80"]
+            )
             add(f"{name}:bytes-{junk.hex()}@{at}", text[:at] + junk + text[at:])
-        for i in range(6):
+        for _ in range(6):
             at = rng.randrange(1, len(text))
             add(f"{name}:truncated@{at}", text[:at])
         for i in range(2):
@@ -449,13 +520,21 @@ def generate_cases(seed: int = SEED):
     tip = docs["obstacle-tip"]
     bent = _replaced(docs["zero-input"], ("robot", "q0"), [0.09, 0.1, 0.11])
     for id_, doc, key in (  # extreme values the generator above does not make
-            ("robot.d=1e-300,bent-q0", _replaced(bent, ("robot", "d"), 1e-300), "robot.d"),
-            ("robot.d=5e-324,bent-q0", _replaced(bent, ("robot", "d"), 5e-324), "robot.d"),
-            ("sensor.sigma=max-float", _replaced(tip, ("sensor", "sigma"), 1.7976931348623157e308), "sensor.sigma"),
-            ("estimator.x0=1e300", _replaced(tip, ("estimator", "x0"), [1e300, 1e300, 1e300]), "estimator.x0"),
-            ("estimator.x0=5e-324", _replaced(tip, ("estimator", "x0"), [5e-324, 0.1, 0.1]), "estimator.x0"),
-            ("waypoints=1e300", _replaced(tip, ("obstacles", 0), {"radius": 0.005, "waypoints": [
-                [0.0, 0.08, 0.01, 0.097], [1e300, 1e300, 0.01, 0.097]]}), "obstacles[0].waypoints")):
+        ("robot.d=1e-300,bent-q0", _replaced(bent, ("robot", "d"), 1e-300), "robot.d"),
+        ("robot.d=5e-324,bent-q0", _replaced(bent, ("robot", "d"), 5e-324), "robot.d"),
+        ("sensor.sigma=max-float", _replaced(tip, ("sensor", "sigma"), 1.7976931348623157e308), "sensor.sigma"),
+        ("estimator.x0=1e300", _replaced(tip, ("estimator", "x0"), [1e300, 1e300, 1e300]), "estimator.x0"),
+        ("estimator.x0=5e-324", _replaced(tip, ("estimator", "x0"), [5e-324, 0.1, 0.1]), "estimator.x0"),
+        (
+            "waypoints=1e300",
+            _replaced(
+                tip,
+                ("obstacles", 0),
+                {"radius": 0.005, "waypoints": [[0.0, 0.08, 0.01, 0.097], [1e300, 1e300, 0.01, 0.097]]},
+            ),
+            "obstacles[0].waypoints",
+        ),
+    ):
         add(f"extreme:{id_}", _document(doc), key)
 
     add("empty", b"")
@@ -526,8 +605,9 @@ def check_error(path: Path, case: Case, exc: ScenarioError) -> None:
     assert len(text) < 600, f"{len(text)} characters: {text[:200]}..."
     if case.key is not None:
         assert exc.key is not None, f"no key named (wanted {case.key}): {text}"
-        assert _related(exc.key, case.key) or _leaf_name(case.key) in exc.problem, \
+        assert _related(exc.key, case.key) or _leaf_name(case.key) in exc.problem, (
             f"names {exc.key}, not {case.key}: {text}"
+        )
 
 
 def _finite_numbers(summary: dict):
@@ -544,8 +624,9 @@ def check_run(scenario) -> None:
             assert np.all(np.isfinite(getattr(tick, name))), (name, tick.t)
     for k, v in _finite_numbers(summary).items():
         assert math.isfinite(v), (k, v)
-    has_target = scenario.target is not None and (scenario.target.position is not None or
-                                                  scenario.target.circle is not None)
+    has_target = scenario.target is not None and (
+        scenario.target.position is not None or scenario.target.circle is not None
+    )
     if has_target:
         assert summary["tip_error_final_m"] is not None, "a target but no tip error"
         assert summary["tip_error_final_m"] < SENSIBLE_LENGTH_M, f"tip error {summary['tip_error_final_m']!r} m"
@@ -568,8 +649,9 @@ def check_case(tmp_path: Path, case: Case) -> None:
 
 
 def _params():
-    return [pytest.param(c, id=c.id, marks=() if i % QUICK_EVERY == 0 else pytest.mark.slow)
-            for i, c in enumerate(CASES)]
+    return [
+        pytest.param(c, id=c.id, marks=() if i % QUICK_EVERY == 0 else pytest.mark.slow) for i, c in enumerate(CASES)
+    ]
 
 
 @pytest.mark.parametrize("case", _params())
@@ -582,8 +664,13 @@ def test_loader_fuzz(tmp_path, case):
 
 
 def _cli(*argv, timeout=CLI_TIMEOUT_S):
-    return subprocess.run([sys.executable, "-m", "continuum", *argv], capture_output=True, text=True,
-                          timeout=timeout, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "continuum", *argv],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def test_a_fifo_through_the_cli_exits_2_promptly(tmp_path):
@@ -591,15 +678,26 @@ def test_a_fifo_through_the_cli_exits_2_promptly(tmp_path):
     os.mkfifo(fifo)
     proc = _cli("run", str(fifo), "--duration", "0.5", "--json")  # the timeout is the hang guard
     assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr.splitlines() == [f"continuum-sim: error: {fifo}: not a regular file (a FIFO); "
-                                        f"a scenario must be a regular file"]
+    assert proc.stderr.splitlines() == [
+        f"continuum-sim: error: {fifo}: not a regular file (a FIFO); a scenario must be a regular file"
+    ]
 
 
 #: Cases sent through the real command line (one of each family).
-CLI_SAMPLE = ("obstacle-tip:bom", "nesting:x:arrays-x1000", "nesting:robot.q0:inline-tables-x3000", "huge-int:seed=999999999999..(5000)",
-              "huge-int:seed=0xffffffffff..(4002)", "circle:utf-16", "obstacle-tip:obstacles[0].velocity[0]=1e+300",
-              "zero-input:robot.d=5e-324", "circle:target.circle.period=5e-324", "empty", "too-large",
-              "obstacle-mid-x:obstacles[0].radius=1e+300")
+CLI_SAMPLE = (
+    "obstacle-tip:bom",
+    "nesting:x:arrays-x1000",
+    "nesting:robot.q0:inline-tables-x3000",
+    "huge-int:seed=999999999999..(5000)",
+    "huge-int:seed=0xffffffffff..(4002)",
+    "circle:utf-16",
+    "obstacle-tip:obstacles[0].velocity[0]=1e+300",
+    "zero-input:robot.d=5e-324",
+    "circle:target.circle.period=5e-324",
+    "empty",
+    "too-large",
+    "obstacle-mid-x:obstacles[0].radius=1e+300",
+)
 
 
 def test_the_cli_sample_exists():

@@ -14,9 +14,21 @@ from continuum.params import CircleTarget, Scenario, TargetSpec
 from continuum.recorder import Recorder
 
 ISSUE_KEYS = {
-    "scenario", "planner", "steps", "dt", "wall_s", "collisions", "min_clearance_m",
-    "tip_error_final_m", "tracking_rmse_m", "tip_estimate_settle_s", "state_estimate_settle_s",
-    "tip_estimate_rmse_m", "nees_mean", "nis_mean", "nonfinite_steps",
+    "scenario",
+    "planner",
+    "steps",
+    "dt",
+    "wall_s",
+    "collisions",
+    "min_clearance_m",
+    "tip_error_final_m",
+    "tracking_rmse_m",
+    "tip_estimate_settle_s",
+    "state_estimate_settle_s",
+    "tip_estimate_rmse_m",
+    "nees_mean",
+    "nis_mean",
+    "nonfinite_steps",
 }
 
 
@@ -60,25 +72,56 @@ def test_json_safe():
 # summarize on hand-made ticks
 
 
-def _tick(k, dt=0.1, *, tip_true=(0, 0, 0.1), tip_est=None, q_true=(0.1, 0.1, 0.1), q_est=None,
-          target=(0, 0, 0.1), clearance=None, collision=False, nis=1.0, measured=True, nees=3.0,
-          u=(0, 0, 0), nonfinite=False, saturated=False, status="ok"):
+def _tick(
+    k,
+    dt=0.1,
+    *,
+    tip_true=(0, 0, 0.1),
+    tip_est=None,
+    q_true=(0.1, 0.1, 0.1),
+    q_est=None,
+    target=(0, 0, 0.1),
+    clearance=None,
+    collision=False,
+    nis=1.0,
+    measured=True,
+    nees=3.0,
+    u=(0, 0, 0),
+    nonfinite=False,
+    saturated=False,
+    status="ok",
+):
     tip_est = tip_true if tip_est is None else tip_est
     q_est = q_true if q_est is None else q_est
     return SimpleNamespace(
-        k=k, t=k * dt,
-        q_true=np.array(q_true, float), q_prior=np.array(q_est, float), q_est=np.array(q_est, float), P=np.eye(3) * 1e-8,
-        tip_true=np.array(tip_true, float), tip_est=np.array(tip_est, float),
+        k=k,
+        t=k * dt,
+        q_true=np.array(q_true, float),
+        q_prior=np.array(q_est, float),
+        q_est=np.array(q_est, float),
+        P=np.eye(3) * 1e-8,
+        tip_true=np.array(tip_true, float),
+        tip_est=np.array(tip_est, float),
         tip_meas=np.array(tip_true, float) if measured else None,
-        innovation=np.zeros(3) if measured else None, nis=nis if measured else None, nees=nees,
-        u=np.array(u, float), u_planned=np.array(u, float),
+        innovation=np.zeros(3) if measured else None,
+        nis=nis if measured else None,
+        nees=nees,
+        u=np.array(u, float),
+        u_planned=np.array(u, float),
         plan=SimpleNamespace(status=status, v_att=np.zeros(3), v_rep=np.zeros(3), active_psp=None, active_xi=None),
-        target=np.array(target, float), target_velocity=np.zeros(3),
+        target=np.array(target, float),
+        target_velocity=np.zeros(3),
         obstacle_positions=np.zeros((0, 3)) if clearance is None else np.array([[0.05, 0, 0.05]]),
         obstacle_radii=np.zeros(0) if clearance is None else np.array([0.005]),
-        clearance_true=clearance, clearance_xi=None if clearance is None else 0.5,
-        collision=collision, converged=True, tip_sigma=1e-5, windowed_nis=None,
-        observability_cond=5.0, saturated=saturated, nonfinite=nonfinite,
+        clearance_true=clearance,
+        clearance_xi=None if clearance is None else 0.5,
+        collision=collision,
+        converged=True,
+        tip_sigma=1e-5,
+        windowed_nis=None,
+        observability_cond=5.0,
+        saturated=saturated,
+        nonfinite=nonfinite,
     )
 
 
@@ -95,12 +138,21 @@ def test_summary_of_a_hand_made_run():
     ticks = []
     for k in range(5):
         tip_true = (tip_err[k], 0.0, 0.1)
-        ticks.append(_tick(
-            k, tip_true=tip_true, tip_est=(tip_err[k], est_err[k], 0.1),
-            q_est=(0.1, 0.1 + q_err[k], 0.1), clearance=clear[k], collision=clear[k] < 0,
-            nis=nis[k], measured=nis[k] is not None, nees=float(k + 1),
-            saturated=(k == 1), status="hold: waiting" if k == 0 else "ok",
-        ))
+        ticks.append(
+            _tick(
+                k,
+                tip_true=tip_true,
+                tip_est=(tip_err[k], est_err[k], 0.1),
+                q_est=(0.1, 0.1 + q_err[k], 0.1),
+                clearance=clear[k],
+                collision=clear[k] < 0,
+                nis=nis[k],
+                measured=nis[k] is not None,
+                nees=float(k + 1),
+                saturated=(k == 1),
+                status="hold: waiting" if k == 0 else "ok",
+            )
+        )
     s = metrics.summarize(ticks, sc, wall_s=0.5)
     assert ISSUE_KEYS <= set(s)
     assert (s["scenario"], s["planner"], s["steps"], s["dt"], s["wall_s"]) == ("hand", "paper", 5, 0.1, 0.5)
@@ -109,7 +161,7 @@ def test_summary_of_a_hand_made_run():
     assert s["tip_error_final_m"] == pytest.approx(1e-3)
     assert s["tracking_rmse_m"] is None  # fixed target
     assert s["tip_estimate_settle_s"] == pytest.approx(0.3)
-    assert s["tip_estimate_rmse_m"] == pytest.approx(math.sqrt((0.6e-3 ** 2 + 0.8e-3 ** 2) / 2))
+    assert s["tip_estimate_rmse_m"] == pytest.approx(math.sqrt((0.6e-3**2 + 0.8e-3**2) / 2))
     assert s["state_estimate_settle_s"] == pytest.approx(0.4)
     assert s["nees_mean"] == pytest.approx(3.0)
     assert s["nis_mean"] == pytest.approx((1 + 2 + 4 + 6) / 4)  # measured ticks only
@@ -124,8 +176,16 @@ def test_no_target_no_obstacles_gives_nulls():
     sc = Scenario(name="plain", planner="none", dt=0.1)
     ticks = [_tick(k, tip_est=(0.0, 0.002, 0.1)) for k in range(3)]  # estimate never within 1 mm
     s = metrics.summarize(ticks, sc, wall_s=0.0)
-    for key in ("min_clearance_m", "tip_error_final_m", "tracking_rmse_m", "tip_estimate_settle_s",
-                "tip_estimate_rmse_m", "steps_per_s", "target_reached_s", "max_tip_deviation_m"):
+    for key in (
+        "min_clearance_m",
+        "tip_error_final_m",
+        "tracking_rmse_m",
+        "tip_estimate_settle_s",
+        "tip_estimate_rmse_m",
+        "steps_per_s",
+        "target_reached_s",
+        "max_tip_deviation_m",
+    ):
         assert s[key] is None, key
     assert s["state_estimate_settle_s"] == 0.0
     assert s["collisions"] == 0
@@ -180,7 +240,7 @@ def test_recorder_columns(tmp_path):
     header = lines[0].split(",")
     assert len(lines) == 3 and len(set(header)) == len(header)
     assert {"t", "q_true_1", "q_est_3", "tip_meas_x", "measured", "obstacle_1_radius", "status"} <= set(header)
-    row = dict(zip(header, lines[2].split(",")))
+    row = dict(zip(header, lines[2].split(","), strict=True))
     assert row["measured"] == "0" and float(row["t"]) == 0.1
     rec.save_npz(tmp_path / "ts.npz")
     with np.load(tmp_path / "ts.npz") as z:

@@ -13,7 +13,7 @@ from scipy.optimize import Bounds, LinearConstraint, minimize
 
 from continuum import crossings, geometry, kinematics, planning
 from continuum.params import FieldParams, ObstacleSpec, RobotParams, SafetyParams, Scenario, TargetSpec
-from continuum.planning import ObstacleState
+from continuum.planning import ObstacleState, barriers
 from continuum.simulation import Simulation
 
 D = 0.0134
@@ -33,8 +33,13 @@ OBSTACLE_SCENARIOS = {
 
 def obstacle_scenario(name, planner="safe"):
     pos, vel = OBSTACLE_SCENARIOS[name]
-    return Scenario(name=name, duration=16.0, planner=planner, target=TargetSpec(position=tuple(TARGET)),
-                    obstacles=(ObstacleSpec(radius=0.005, position=pos, velocity=vel),))
+    return Scenario(
+        name=name,
+        duration=16.0,
+        planner=planner,
+        target=TargetSpec(position=tuple(TARGET)),
+        obstacles=(ObstacleSpec(radius=0.005, position=pos, velocity=vel),),
+    )
 
 
 def run_summary(scenario, seed=None):
@@ -56,15 +61,16 @@ def test_attractive_velocity_is_eq_26():
     rng = np.random.default_rng(0)
     for _ in range(20):
         p, pd, c = rng.normal(0, 0.05, 3), rng.normal(0, 0.05, 3), rng.uniform(0.1, 5)
-        np.testing.assert_allclose(planning.attractive_velocity(p, pd, c), [-c * (p[i] - pd[i]) for i in range(3)],
-                                   rtol=1e-15, atol=0)
+        np.testing.assert_allclose(
+            planning.attractive_velocity(p, pd, c), [-c * (p[i] - pd[i]) for i in range(3)], rtol=1e-15, atol=0
+        )
 
 
 def test_repulsive_velocity_is_eq_27():
     eta, rho0 = 2e-9, 0.065
     direction = np.array([0.6, 0.0, 0.8])
     for rho in (0.001, 0.005, 0.01, 0.02, 0.064):
-        expected = eta * (1.0 / rho - 1.0 / rho0) * (1.0 / rho ** 2) * direction
+        expected = eta * (1.0 / rho - 1.0 / rho0) * (1.0 / rho**2) * direction
         np.testing.assert_allclose(planning.repulsive_velocity(rho, direction, eta, rho0), expected, rtol=1e-14)
     # by hand with Table I's gains: 14.8 mm/s at 5 mm, 1.7 at 10 mm, 0.17 at 20 mm
     speeds = [np.linalg.norm(planning.repulsive_velocity(r, direction, eta, rho0)) for r in (0.005, 0.01, 0.02)]
@@ -83,15 +89,16 @@ def test_nominal_uses_the_surface_distance_at_the_continuous_closest_point():
     obs = [ObstacleState(position=c, velocity=np.zeros(3), radius=0.005)]
     J_tip, p_tip = kinematics.jacobian(q, 1.0, D), kinematics.position(q, 1.0, D)
     lam = 0.02
-    u, v_att, v_rep, rho = planning.nominal_command(q, TARGET, np.array([0.001, 0.0, 0.0]), obs, ROBOT, FIELD, lam,
-                                                    J_tip, p_tip)
+    u, v_att, v_rep, rho = planning.nominal_command(
+        q, TARGET, np.array([0.001, 0.0, 0.0]), obs, ROBOT, FIELD, lam, J_tip, p_tip
+    )
     assert rho[0] == pytest.approx(0.03 - 0.012 - 0.005, abs=1e-12)
     expected_rep = FIELD.eta * (1 / rho[0] - 1 / FIELD.rho0) / rho[0] ** 2 * np.array([-1.0, 0.0, 0.0])
     np.testing.assert_allclose(v_rep, expected_rep, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(v_att, -FIELD.c * (p_tip - TARGET) + [0.001, 0, 0], rtol=1e-14)
 
     def dls(J, v):  # typed in: J^T (J J^T + lam^2 I)^-1 v
-        return J.T @ np.linalg.inv(J @ J.T + lam ** 2 * np.eye(3)) @ v
+        return J.T @ np.linalg.inv(J @ J.T + lam**2 * np.eye(3)) @ v
 
     J_star = kinematics.jacobian(q, 0.437, D)
     np.testing.assert_allclose(u, dls(J_tip, v_att) + dls(J_star, expected_rep), rtol=1e-8)
@@ -141,7 +148,7 @@ def test_dls_is_the_damped_minimiser_near_the_base():
 def test_dls_lambda_is_damping_times_the_rms_singular_value_of_the_tip_jacobian():
     J = kinematics.jacobian(np.array([0.097, 0.1, 0.102]), 1.0, D)
     sv = np.linalg.svd(J, compute_uv=False)
-    assert planning.dls_lambda(J, 0.01) == pytest.approx(0.01 * math.sqrt(np.mean(sv ** 2)), rel=1e-12)
+    assert planning.dls_lambda(J, 0.01) == pytest.approx(0.01 * math.sqrt(np.mean(sv**2)), rel=1e-12)
 
 
 def test_speed_limit_scales_the_whole_vector_keeping_its_direction():
@@ -181,6 +188,7 @@ def _qp_objective(J_tip, u_nom, vmax):
     def f(y):
         du = y[:3] - u_nom / vmax
         return 0.5 * du @ H @ du + 0.5 * planning.QP_SLACK_WEIGHT * y[3] ** 2
+
     return f
 
 
@@ -191,8 +199,9 @@ def test_qp_solution_satisfies_its_constraints_and_bounds(seed):
     J_tip = kinematics.jacobian(q, 1.0, D)
     u_nom = rng.normal(0, 0.01, 3)
     m = int(rng.integers(1, 8))
-    A = np.einsum("mij,mj->mi", kinematics.jacobian(q, rng.uniform(0.2, 1.0, m), D).transpose(0, 2, 1),
-                  rng.normal(0, 1, (m, 3)))
+    A = np.einsum(
+        "mij,mj->mi", kinematics.jacobian(q, rng.uniform(0.2, 1.0, m), D).transpose(0, 2, 1), rng.normal(0, 1, (m, 3))
+    )
     b = rng.normal(0, 0.01, m)
     lo, hi = planning.speed_bounds(q, ROBOT, DT)
     u, slack = planning.solve_safety_qp(J_tip, u_nom, A, b, lo, hi, ROBOT.speed_max)
@@ -209,11 +218,16 @@ def test_qp_solution_satisfies_its_constraints_and_bounds(seed):
     G[:3, :3] = H + planning.QP_REGULARISER * np.trace(H) / 3 * np.eye(3)
     G[3, 3] = planning.QP_SLACK_WEIGHT
     y_nom = np.concatenate([u_nom / vmax, [0.0]])
-    ref = minimize(f, np.concatenate([np.clip(u_nom, lo, hi) / vmax, [1.0]]), method="trust-constr",
-                   jac=lambda y: G @ (y - y_nom), hess=lambda y: G,
-                   constraints=[LinearConstraint(C, b / vmax, np.inf)],
-                   bounds=Bounds(np.concatenate([lo / vmax, [0.0]]), np.concatenate([hi / vmax, [np.inf]])),
-                   options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000})
+    ref = minimize(
+        f,
+        np.concatenate([np.clip(u_nom, lo, hi) / vmax, [1.0]]),
+        method="trust-constr",
+        jac=lambda y: G @ (y - y_nom),
+        hess=lambda y: G,
+        constraints=[LinearConstraint(C, b / vmax, np.inf)],
+        bounds=Bounds(np.concatenate([lo / vmax, [0.0]]), np.concatenate([hi / vmax, [np.inf]])),
+        options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000},
+    )
     y_ref = ref.x
     assert np.all(C @ y_ref >= b / vmax - 1e-7)
     assert f(np.concatenate([u, [slack]]) / vmax) <= f(y_ref) * (1 + 1e-6) + 1e-9
@@ -240,7 +254,7 @@ def test_plan_safe_is_the_nominal_when_nothing_is_near():
         J = kinematics.jacobian(q, 1.0, D)
         v = -FIELD.c * (kinematics.position(q, 1.0, D) - TARGET)
         lam = planning.dls_lambda(J, SAFETY.damping)
-        expected, _ = planning.speed_limited(J.T @ np.linalg.solve(J @ J.T + lam ** 2 * np.eye(3), v), ROBOT.speed_max)
+        expected, _ = planning.speed_limited(J.T @ np.linalg.solve(J @ J.T + lam**2 * np.eye(3), v), ROBOT.speed_max)
         np.testing.assert_allclose(plan.u, expected, rtol=1e-12)
         assert plan.status == "ok" and plan.active_constraints == 0
         assert plan.psp_points.shape == (3, 3)
@@ -279,8 +293,18 @@ def test_plan_safe_respects_the_length_limits_without_stopping():
     """At a tendon limit with the nominal pushing past it, the command stays
     inside the box and still moves (the QP without barrier rows)."""
     q = np.array([0.08, 0.1, 0.1])
-    plan = planning.plan_safe(q, 1e-10 * np.eye(3), kinematics.position(np.array([0.075, 0.1, 0.1]), 1.0, D), None,
-                              [], ROBOT, FIELD, SAFETY, DT, True)
+    plan = planning.plan_safe(
+        q,
+        1e-10 * np.eye(3),
+        kinematics.position(np.array([0.075, 0.1, 0.1]), 1.0, D),
+        None,
+        [],
+        ROBOT,
+        FIELD,
+        SAFETY,
+        DT,
+        True,
+    )
     lo, hi = planning.speed_bounds(q, ROBOT, DT)
     assert lo[0] == 0.0  # tendon 1 is at q_min: it may not shorten
     assert np.linalg.norm(plan.u) > 1e-3
@@ -322,8 +346,7 @@ def test_a_failed_qp_falls_back_to_a_bounded_clearance_increasing_step(monkeypat
 
 
 def test_non_finite_estimate_holds_without_nan():
-    plan = planning.plan_safe(np.array([np.nan, 0.1, 0.1]), np.eye(3), TARGET, None, [], ROBOT, FIELD, SAFETY, DT,
-                              True)
+    plan = planning.plan_safe(np.array([np.nan, 0.1, 0.1]), np.eye(3), TARGET, None, [], ROBOT, FIELD, SAFETY, DT, True)
     np.testing.assert_array_equal(plan.u, np.zeros(3))
     assert plan.status.startswith("hold") and np.all(np.isfinite(plan.psp_points))
 
@@ -337,8 +360,9 @@ def test_the_look_ahead_hull_steps_a_head_on_point_sideways():
     obs = [ObstacleState(c, np.array([-0.01, 0.0, 0.0]), 0.005)]
     xi_c = geometry.closest_points(q, c[None], D)[0]
     A_on, _, _ = planning.barrier_rows(q, np.zeros((3, 3)), obs, ROBOT, SAFETY, xi_c)
-    A_off, _, _ = planning.barrier_rows(q, np.zeros((3, 3)), obs, ROBOT, dataclasses.replace(SAFETY, lookahead=0.0),
-                                        xi_c)
+    A_off, _, _ = planning.barrier_rows(
+        q, np.zeros((3, 3)), obs, ROBOT, dataclasses.replace(SAFETY, lookahead=0.0), xi_c
+    )
     assert A_on.shape[0] > A_off.shape[0] > 0
     J_tip = kinematics.jacobian(q, 1.0, D)
     g_on = np.linalg.solve(J_tip.T, A_on[-1])  # the tip's hull-row gradient in task space
@@ -365,7 +389,7 @@ def test_the_hull_rows_credit_only_motion_across_the_path():
     c, v = [-0.05, -0.002, 0.05], [0.01, 0.0, 0.0]
     safety = dataclasses.replace(SAFETY, activation=0.02)
     u_run, u_side = np.array([0.0, 1.0, -1.0]) * 1e-3, np.array([-2.0, 1.0, 1.0]) * 1e-3
-    np.testing.assert_allclose(kinematics.jacobian(q, planning._BODY_XI, D) @ u_run * [0, 1, 1], 0.0, atol=1e-15)
+    np.testing.assert_allclose(kinematics.jacobian(q, barriers._BODY_XI, D) @ u_run * [0, 1, 1], 0.0, atol=1e-15)
     A = _hull_rows(q, c, v, safety)
     assert A.shape[0] >= 5
     assert np.all(A @ u_side > 0.0)
@@ -418,12 +442,15 @@ def test_safe_has_no_collision_in_the_obstacle_scenarios(name):
     assert r["nonfinite"] == 0
 
 
-@pytest.mark.parametrize("name, ticks_range, clearance_range", [
-    # measured (seed 0, EKF, sigma 1e-4): eq. (27) at Table I gains is ~0.3 mm/s of push at contact
-    ("obstacle-tip", (120, 180), (-0.015, -0.011)),
-    ("obstacle-mid-x", (120, 160), (-0.018, -0.015)),
-    ("obstacle-mid-y", (120, 160), (-0.018, -0.015)),
-])
+@pytest.mark.parametrize(
+    "name, ticks_range, clearance_range",
+    [
+        # measured (seed 0, EKF, sigma 1e-4): eq. (27) at Table I gains is ~0.3 mm/s of push at contact
+        ("obstacle-tip", (120, 180), (-0.015, -0.011)),
+        ("obstacle-mid-x", (120, 160), (-0.018, -0.015)),
+        ("obstacle-mid-y", (120, 160), (-0.018, -0.015)),
+    ],
+)
 def test_paper_planner_collides_in_every_obstacle_scenario(name, ticks_range, clearance_range):
     """Documents the printed planner's measured failure (the README quotes it)."""
     r = run_summary(obstacle_scenario(name, planner="paper"), seed=0)
@@ -474,8 +501,10 @@ def test_crossing_offsets_and_feasibility():
     assert crossings.best_static_clearance(clear) > 0.03
     low = crossings.crossing_scenario(dataclasses.replace(base, xi=0.3, offset=0.0))
     assert crossings.best_static_clearance(low) < 0.0
-    assert all(crossings.best_static_clearance(s) >= 0.0015
-               for s in crossings.random_crossings(1, n=6, xi_range=(0.3, 0.4), feasible_only=True))
+    assert all(
+        crossings.best_static_clearance(s) >= 0.0015
+        for s in crossings.random_crossings(1, n=6, xi_range=(0.3, 0.4), feasible_only=True)
+    )
 
 
 def _crossing_summary(scenario):

@@ -53,8 +53,15 @@ def test_register_refuses_a_taken_name_and_unknown_parameter_records(scratch_reg
 
 def _input(obstacles, converged=True):
     q = np.array([0.0995, 0.1002, 0.1001])
-    return PlanInput(q_hat=q, P=1e-9 * np.eye(3), target=np.array([0.01, 0.01, 0.097]),
-                     target_velocity=np.array([0.001, 0.0, 0.0]), obstacles=obstacles, dt=DT, converged=converged)
+    return PlanInput(
+        q_hat=q,
+        P=1e-9 * np.eye(3),
+        target=np.array([0.01, 0.01, 0.097]),
+        target_velocity=np.array([0.001, 0.0, 0.0]),
+        obstacles=obstacles,
+        dt=DT,
+        converged=converged,
+    )
 
 
 def test_planner_plan_dispatches_to_each_mode_with_its_inputs():
@@ -62,8 +69,9 @@ def test_planner_plan_dispatches_to_each_mode_with_its_inputs():
     inp = _input(obs)
     planner = planning.Planner(ROBOT, FIELD, SAFETY)
     direct = {
-        "safe": planning.plan_safe(inp.q_hat, inp.P, inp.target, inp.target_velocity, obs, ROBOT, FIELD, SAFETY, DT,
-                                   True),
+        "safe": planning.plan_safe(
+            inp.q_hat, inp.P, inp.target, inp.target_velocity, obs, ROBOT, FIELD, SAFETY, DT, True
+        ),
         "paper": planning.plan_paper(inp.q_hat, inp.target, obs, ROBOT, FIELD),
         "none": planning.plan_none(inp.q_hat, FIELD.psp, ROBOT.d),
     }
@@ -109,7 +117,13 @@ def test_table_one_is_defined_once():
     with pytest.raises(TypeError):
         params.PAPER_TABLE_I["c"] = 3.0  # type: ignore[index]
     sc = scenarios.paper_preset(Scenario(target=TargetSpec(position=(0.01, 0.0, 0.097))))
-    assert (sc.estimator.Q, sc.estimator.R, sc.field.c, sc.field.eta, sc.field.rho0) == (1e-10, 2.5e-7, 2.0, 2e-9, 0.065)
+    assert (sc.estimator.Q, sc.estimator.R, sc.field.c, sc.field.eta, sc.field.rho0) == (
+        1e-10,
+        2.5e-7,
+        2.0,
+        2e-9,
+        0.065,
+    )
 
 
 # --------------------------------------------------------------------------
@@ -124,7 +138,7 @@ def _near_the_arm(m, seed=0):
     heading = rng.uniform(0.0, 2 * np.pi, m)
     out = np.stack([np.cos(heading), np.sin(heading), np.zeros(m)], axis=-1)
     centres = kinematics.position(q, xi, ROBOT.d) + (ROBOT.radius + 0.005 + rng.uniform(0, 0.03, m))[:, None] * out
-    return q, [ObstacleState(c, -0.01 * o, 0.005) for c, o in zip(centres, out)]
+    return q, [ObstacleState(c, -0.01 * o, 0.005) for c, o in zip(centres, out, strict=True)]
 
 
 def _rows(q, obstacles, safety=SAFETY):
@@ -138,8 +152,9 @@ def _sorted(rows):
     return rows[np.lexsort(np.round(rows, 12).T[::-1])]
 
 
-@pytest.mark.parametrize("safety", [SAFETY, dataclasses.replace(SAFETY, hull_stretch=0.0),
-                                    dataclasses.replace(SAFETY, lookahead=0.0)])
+@pytest.mark.parametrize(
+    "safety", [SAFETY, dataclasses.replace(SAFETY, hull_stretch=0.0), dataclasses.replace(SAFETY, lookahead=0.0)]
+)
 def test_the_rows_of_several_obstacles_are_the_rows_of_each_alone(safety):
     """Each obstacle is checked at the backbone points and at its own closest
     point: the rows for a set of obstacles are the union of each one's rows."""
@@ -153,8 +168,9 @@ def test_the_rows_of_several_obstacles_are_the_rows_of_each_alone(safety):
 def _peak_bytes(m):
     q, obs = _near_the_arm(m)
     tracemalloc.start()
-    plan = planning.plan_safe(q, 1e-8 * np.eye(3), kinematics.position(q, 1.0, ROBOT.d), np.zeros(3), obs, ROBOT,
-                              FIELD, SAFETY, DT, True)
+    plan = planning.plan_safe(
+        q, 1e-8 * np.eye(3), kinematics.position(q, 1.0, ROBOT.d), np.zeros(3), obs, ROBOT, FIELD, SAFETY, DT, True
+    )
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return peak, plan

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import viser
 import zstandard
+from test_app import free_port, wait_for
 
 from app import recording as rec_mod
 from app.application import MAX_OBSTACLES, NEW_OBSTACLE, NEW_OBSTACLE_BODY_GAP, NEW_OBSTACLE_GAP, App
@@ -30,8 +31,6 @@ from continuum.params import ObstacleSpec
 from continuum.recorder import Recorder, read_csv
 from continuum.scenarios import load_scenario
 from continuum.simulation import Simulation
-
-from test_app import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -129,9 +128,9 @@ def test_the_time_series_goes_to_disk_as_ticks_arrive(server, tmp_path, monkeypa
         assert rec._part_elapsed < rec_mod.SCENE_PART_S
         if (k + 1) % CHUNK_TICKS == 0:
             n = (k + 1) // CHUNK_TICKS
-            wait_for(lambda: rec.series.ticks == n * CHUNK_TICKS, what="chunk written")
+            wait_for(lambda n=n: rec.series.ticks == n * CHUNK_TICKS, what="chunk written")
             sizes.append(rec.series.csv_part.stat().st_size)
-    assert len(sizes) == 5 and all(b > a for a, b in zip(sizes, sizes[1:]))
+    assert len(sizes) == 5 and all(b > a for a, b in itertools.pairwise(sizes))
     paths = rec.save()
     assert not rec.series.csv_part.exists() and not rec.series.npz_part.exists()
     # the files equal the library's own recorder of the same ticks (independent of the streaming)

@@ -8,9 +8,9 @@ import io
 import re
 import subprocess
 import sys
-import tomllib
 
 import pytest
+import tomllib
 
 from continuum import scenarios
 from continuum.cli import main
@@ -116,7 +116,7 @@ def test_builtins_use_the_params_defaults_elsewhere():
         assert sc.robot == RobotParams() and sc.sensor == SensorParams() and sc.field == FieldParams()
         assert sc.safety == SafetyParams() and sc.dt == 0.025
         # the filter's default R matches the simulated sigma (not Table I's 2.5e-7)
-        assert sc.estimator.R == pytest.approx(sc.sensor.sigma ** 2)
+        assert sc.estimator.R == pytest.approx(sc.sensor.sigma**2)
 
 
 def test_empty_file_gives_all_defaults(tmp_path):
@@ -134,9 +134,14 @@ def test_partial_tables_keep_other_defaults(tmp_path):
 def test_issue_example_round_trip(tmp_path):
     sc = load_scenario(_write(tmp_path, ISSUE_EXAMPLE, "example.toml"))
     assert sc == Scenario(
-        name="example", duration=20.0, dt=0.025, seed=0, planner="safe",
-        robot=RobotParams(d=0.0134, radius=0.012, q0=(0.1, 0.1, 0.1), q_min=0.08, q_max=0.12,
-                          speed_max=0.02, process_sigma=0.0),
+        name="example",
+        duration=20.0,
+        dt=0.025,
+        seed=0,
+        planner="safe",
+        robot=RobotParams(
+            d=0.0134, radius=0.012, q0=(0.1, 0.1, 0.1), q_min=0.08, q_max=0.12, speed_max=0.02, process_sigma=0.0
+        ),
         estimator=dataclasses.replace(EstimatorParams(), Q=1e-10, R=2.5e-7, P0=1e-4, x0="random"),
         sensor=SensorParams(sigma=1e-4, dropout=0.0),
         field=FieldParams(c=2.0, eta=2e-9, rho0=0.065, psp=(1.0, 0.6667, 0.3333)),
@@ -149,23 +154,34 @@ def test_issue_example_round_trip(tmp_path):
 
 def test_dump_round_trip_of_every_feature():
     sc = Scenario(
-        name='odd "name"', description="two\nlines", duration=3.0, dt=0.01, seed=7, planner="paper",
+        name='odd "name"',
+        description="two\nlines",
+        duration=3.0,
+        dt=0.01,
+        seed=7,
+        planner="paper",
         robot=dataclasses.replace(RobotParams(), q0=(0.09, 0.1, 0.11), process_sigma=1e-6),
-        estimator=dataclasses.replace(EstimatorParams(), Q=((2e-10, 1e-11, 0.0), (1e-11, 2e-10, 0.0), (0.0, 0.0, 3e-10)),
-                                      x0=(0.1, 0.1, 0.1)),
+        estimator=dataclasses.replace(
+            EstimatorParams(), Q=((2e-10, 1e-11, 0.0), (1e-11, 2e-10, 0.0), (0.0, 0.0, 3e-10)), x0=(0.1, 0.1, 0.1)
+        ),
         sensor=SensorParams(sigma=2e-4, dropout=0.25),
         field=dataclasses.replace(FieldParams(), psp=(1.0, 0.5)),
         safety=dataclasses.replace(SafetyParams(), margin=0.003),
         target=TargetSpec(circle=CircleTarget(center=(0.0, 0.01, 0.09), radius=0.02, period=-5.0)),
-        obstacles=(ObstacleSpec(radius=0.004, waypoints=((0.0, 0.05, 0.0, 0.09), (2.0, -0.05, 0.0, 0.09)),
-                                position=(0.05, 0.0, 0.09)),
-                   ObstacleSpec()),
+        obstacles=(
+            ObstacleSpec(
+                radius=0.004, waypoints=((0.0, 0.05, 0.0, 0.09), (2.0, -0.05, 0.0, 0.09)), position=(0.05, 0.0, 0.09)
+            ),
+            ObstacleSpec(),
+        ),
     )
     assert parse_scenario(tomllib.loads(scenarios.dump_scenario(sc)), "dumped") == sc
 
 
 def test_waypoints_set_the_start_position(tmp_path):
-    sc = load_scenario(_write(tmp_path, "[[obstacles]]\nwaypoints = [[0, 0.05, 0, 0.09], [1, 0.0, 0, 0.09]]\n", "w.toml"))
+    sc = load_scenario(
+        _write(tmp_path, "[[obstacles]]\nwaypoints = [[0, 0.05, 0, 0.09], [1, 0.0, 0, 0.09]]\n", "w.toml")
+    )
     assert sc.obstacles[0].position == (0.05, 0.0, 0.09)
     assert sc.obstacles[0].waypoints == ((0.0, 0.05, 0.0, 0.09), (1.0, 0.0, 0.0, 0.09))
 
@@ -280,9 +296,21 @@ BAD = [
     ("[[obstacles]]\nradius = -0.005\n", r"obstacles\[0\].radius", r"must be in \[0, "),
     ("[[obstacles]]\n[[obstacles]]\nvelocity = [1, 0]\n", r"obstacles\[1\].velocity", r"must have 3 numbers"),
     ("[[obstacles]]\nposition = [0, 0, inf]\n", r"obstacles\[0\].position\[2\]", r"finite"),
-    ("[[obstacles]]\nvelocity = [0, 0, 0]\nwaypoints = [[0, 0, 0, 0]]\n", r"obstacles\[0\].velocity", r"together with waypoints"),
-    ("[[obstacles]]\nwaypoints = [[1, 0, 0, 0], [0, 0, 0, 0]]\n", r"obstacles\[0\].waypoints\[1\]", r"increase strictly"),
-    ("[[obstacles]]\nwaypoints = [[0, 0, 0, 0], [0, 1, 0, 0]]\n", r"obstacles\[0\].waypoints\[1\]", r"increase strictly"),
+    (
+        "[[obstacles]]\nvelocity = [0, 0, 0]\nwaypoints = [[0, 0, 0, 0]]\n",
+        r"obstacles\[0\].velocity",
+        r"together with waypoints",
+    ),
+    (
+        "[[obstacles]]\nwaypoints = [[1, 0, 0, 0], [0, 0, 0, 0]]\n",
+        r"obstacles\[0\].waypoints\[1\]",
+        r"increase strictly",
+    ),
+    (
+        "[[obstacles]]\nwaypoints = [[0, 0, 0, 0], [0, 1, 0, 0]]\n",
+        r"obstacles\[0\].waypoints\[1\]",
+        r"increase strictly",
+    ),
     ("[[obstacles]]\nwaypoints = [[0, 0, 0]]\n", r"obstacles\[0\].waypoints\[0\]", r"4 numbers; got 3"),
     ("[[obstacles]]\nwaypoints = []\n", r"obstacles\[0\].waypoints", r"non-empty"),
     ("[[obstacles]]\nspeed = 1\n", r"obstacles\[0\].speed", r"unknown key"),
@@ -334,7 +362,7 @@ def test_invalid_toml_names_the_line(tmp_path):
 
 def test_not_utf8(tmp_path):
     path = tmp_path / "bin.toml"
-    path.write_bytes(b"name = \"\xff\"\n")
+    path.write_bytes(b'name = "\xff"\n')
     with pytest.raises(ScenarioError, match=r"not UTF-8"):
         load_scenario(path)
 
@@ -354,20 +382,24 @@ def test_overrides_are_validated():
         scenarios.with_overrides(sc, "circle", planner="fast")
     with pytest.raises(ScenarioError, match=r"^circle: --seed: "):
         scenarios.with_overrides(sc, "circle", seed=-3)
-    assert scenarios.with_overrides(sc, "circle", seed=3, planner="none", duration=1.0) == \
-        dataclasses.replace(sc, seed=3, planner="none", duration=1.0)
+    assert scenarios.with_overrides(sc, "circle", seed=3, planner="none", duration=1.0) == dataclasses.replace(
+        sc, seed=3, planner="none", duration=1.0
+    )
 
 
-@pytest.mark.parametrize("argv,pattern", [
-    (["run", "circel"], r"circel: no such built-in scenario.*did you mean 'circle'"),
-    (["run", "{missing}"], r"{missing}: no such file"),
-    (["run", "{bad}"], r"{bad}: robot.q0: "),
-    (["run", "circle", "--seed", "x"], r"--seed: must be an integer"),
-    (["run", "circle", "--duration", "-1"], r"--duration: must be a finite number"),
-    (["run", "circle", "--duration", "5e5"], r"circle: --duration: .*at most 10000000"),
-    (["run", "circle", "--planner", "fast"], r"--planner: invalid choice"),
-    (["run", "circle", "--bogus"], r"unrecognized arguments: --bogus"),
-])
+@pytest.mark.parametrize(
+    "argv,pattern",
+    [
+        (["run", "circel"], r"circel: no such built-in scenario.*did you mean 'circle'"),
+        (["run", "{missing}"], r"{missing}: no such file"),
+        (["run", "{bad}"], r"{bad}: robot.q0: "),
+        (["run", "circle", "--seed", "x"], r"--seed: must be an integer"),
+        (["run", "circle", "--duration", "-1"], r"--duration: must be a finite number"),
+        (["run", "circle", "--duration", "5e5"], r"circle: --duration: .*at most 10000000"),
+        (["run", "circle", "--planner", "fast"], r"--planner: invalid choice"),
+        (["run", "circle", "--bogus"], r"unrecognized arguments: --bogus"),
+    ],
+)
 def test_cli_user_mistakes_real_process(tmp_path, argv, pattern):
     """The installed entry point: exit 2, one stderr line, no traceback."""
     bad = _write(tmp_path, "[robot]\nq0 = [0.1, 0.2, 0.1]\n")

@@ -18,17 +18,25 @@ from pathlib import Path
 import msgspec
 import numpy as np
 import pytest
+import viser
 import websockets.exceptions
+from viser import _messages
 from websockets.datastructures import Headers
 from websockets.http11 import Request
 from websockets.sync.client import connect
 
-import viser
-from viser import _messages
-
 from app.application import App
-from app.security import (MAX_RENDER_BYTES, ConnectionGuard, RenderSlots, check_render_reply,
-                          guarded_viser_server, image_size, is_loopback, request_render, validate_token)
+from app.security import (
+    MAX_RENDER_BYTES,
+    ConnectionGuard,
+    RenderSlots,
+    check_render_reply,
+    guarded_viser_server,
+    image_size,
+    is_loopback,
+    request_render,
+    validate_token,
+)
 from continuum.scenarios import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

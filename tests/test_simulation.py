@@ -1,12 +1,14 @@
 """The closed loop of Fig. 4: ordering, determinism, what the planner sees, live changes, guards."""
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from continuum import kinematics as K
+from continuum import simulation, world
 from continuum.params import (
     CircleTarget,
     EstimatorParams,
@@ -17,7 +19,6 @@ from continuum.params import (
     TargetSpec,
 )
 from continuum.planning import PlanResult
-from continuum import simulation, world
 from continuum.simulation import Simulation
 from continuum.world import ObstacleTrack, obstacle_position_at, target_at
 
@@ -38,7 +39,7 @@ def test_same_seed_same_run_other_seed_other_run():
     a = Simulation(scenario(seed=3)).run()
     b = Simulation(scenario(seed=3)).run()
     c = Simulation(scenario(seed=4)).run()
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.q_true, y.q_true)
         np.testing.assert_array_equal(x.q_est, y.q_est)
         np.testing.assert_array_equal(x.tip_meas, y.tip_meas)
@@ -47,7 +48,7 @@ def test_same_seed_same_run_other_seed_other_run():
 
 def test_truth_integrates_applied_speeds_eq_12():
     ticks = Simulation(scenario()).run(steps=40)
-    for prev, nxt in zip(ticks, ticks[1:]):
+    for prev, nxt in itertools.pairwise(ticks):
         np.testing.assert_allclose(nxt.q_true, prev.q_true + 0.025 * prev.u, atol=1e-15)
         assert nxt.t == pytest.approx(prev.t + 0.025)
 
@@ -63,7 +64,7 @@ def test_planner_sees_the_estimate_not_the_truth():
 
     sim.planner.plan = spy
     ticks = sim.run(steps=20)
-    for q_hat, tick in zip(seen, ticks):
+    for q_hat, tick in zip(seen, ticks, strict=True):
         np.testing.assert_array_equal(q_hat, tick.q_est)
         assert not np.allclose(q_hat, tick.q_true, atol=1e-9)
 
@@ -80,7 +81,7 @@ def test_dropout_fraction_and_no_update_on_dropout():
     ticks = Simulation(scenario(planner="none", duration=25.0, sensor=SensorParams(dropout=0.3))).run()
     dropped = np.array([k.tip_meas is None for k in ticks])
     assert dropped.mean() == pytest.approx(0.3, abs=0.04)
-    assert all(k.nis is None for k, d in zip(ticks, dropped) if d)
+    assert all(k.nis is None for k, d in zip(ticks, dropped, strict=True) if d)
 
 
 def test_total_dropout_leaves_estimate_at_prediction():
@@ -91,7 +92,9 @@ def test_total_dropout_leaves_estimate_at_prediction():
 
 def test_motor_saturation_and_length_stops():
     sim = Simulation(scenario(robot=RobotParams(speed_max=0.005)))
-    sim.planner.plan = lambda *a, **k: PlanResult(u=np.array([1.0, -1.0, 0.0]), v_att=np.zeros(3), v_rep=np.zeros(3), psp_points=np.zeros((3, 3)))
+    sim.planner.plan = lambda *a, **k: PlanResult(
+        u=np.array([1.0, -1.0, 0.0]), v_att=np.zeros(3), v_rep=np.zeros(3), psp_points=np.zeros((3, 3))
+    )
     ticks = sim.run(steps=400)
     assert all(abs(k.u).max() <= 0.005 + 1e-15 for k in ticks)
     assert ticks[0].saturated
@@ -100,7 +103,9 @@ def test_motor_saturation_and_length_stops():
 
 def test_non_finite_command_is_caught_and_replaced_by_zero():
     sim = Simulation(scenario())
-    sim.planner.plan = lambda *a, **k: PlanResult(u=np.array([np.nan, 0.0, 0.0]), v_att=np.zeros(3), v_rep=np.zeros(3), psp_points=np.zeros((3, 3)))
+    sim.planner.plan = lambda *a, **k: PlanResult(
+        u=np.array([np.nan, 0.0, 0.0]), v_att=np.zeros(3), v_rep=np.zeros(3), psp_points=np.zeros((3, 3))
+    )
     tick = sim.step()
     assert tick.nonfinite and np.array_equal(tick.u, np.zeros(3))
     assert np.all(np.isfinite(sim.q_true)) and np.all(np.isfinite(sim.ekf.x))
@@ -121,7 +126,9 @@ def test_circle_target_closed_form():
         w = 2 * math.pi / 10.0
         np.testing.assert_allclose(p, [0.015 * math.cos(w * t), 0.015 * math.sin(w * t), 0.095], atol=1e-15)
         h = 1e-6
-        np.testing.assert_allclose(v, (target_at(spec, t + h, np.zeros(3))[0] - target_at(spec, t - h, np.zeros(3))[0]) / (2 * h), atol=1e-8)
+        np.testing.assert_allclose(
+            v, (target_at(spec, t + h, np.zeros(3))[0] - target_at(spec, t - h, np.zeros(3))[0]) / (2 * h), atol=1e-8
+        )
 
 
 def test_no_target_holds_the_initial_tip():
@@ -278,7 +285,7 @@ def test_prior_clearances_and_obstacle_info():
     np.testing.assert_allclose(second.q_prior, first.q_est + 0.025 * first.u, atol=1e-15)
     assert second.obstacle_clearances.shape == (1,)
     assert second.obstacle_clearances[0] == pytest.approx(second.clearance_true)
-    (position, radius, motion), = sim.obstacle_info()
+    ((position, radius, motion),) = sim.obstacle_info()
     np.testing.assert_allclose(position, second.obstacle_positions[0])
     assert (radius, motion) == (0.005, "scripted")
 
@@ -287,7 +294,7 @@ def test_gate_holds_the_safe_planner_until_the_estimate_is_confirmed():
     ticks = Simulation(scenario(planner="safe")).run(steps=40)
     held = [k.plan.status.startswith("hold") for k in ticks]
     assert all(held[:9]) and not any(held[12:])
-    assert all(np.array_equal(k.u, np.zeros(3)) for k, h in zip(ticks, held) if h)
+    assert all(np.array_equal(k.u, np.zeros(3)) for k, h in zip(ticks, held, strict=True) if h)
 
 
 def test_gate_stays_shut_when_the_filter_contradicts_the_data():

@@ -9,10 +9,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import tomllib
 
 import numpy as np
 import pytest
+import tomllib
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -59,20 +59,32 @@ def test_sensor_sigma_1_8e308_is_refused_in_a_file_and_live():
     # TOML reads 1.8e308 as inf; 1.79e308 is the largest such float
     err = _file_error(tomllib.loads("[sensor]\nsigma = 1.8e308\n"))
     assert (err.key, err.problem) == ("sensor.sigma", "must be a finite number (m); got inf")
-    _same_problem({"sensor": {"sigma": 1.79e308}}, "sensor.sigma", lambda s: s.set_sensor(sigma=1.79e308),
-                  r"^sensor.sigma: must be in \[0, 0.1\] m; got 1.79e\+308$")
+    _same_problem(
+        {"sensor": {"sigma": 1.79e308}},
+        "sensor.sigma",
+        lambda s: s.set_sensor(sigma=1.79e308),
+        r"^sensor.sigma: must be in \[0, 0.1\] m; got 1.79e\+308$",
+    )
     with pytest.raises(ValueError, match=r"^sensor.sigma: must be in \[0, 0.1\] m; got 1e\+308$"):
         Simulation(load_scenario("circle")).set_sensor(sigma=1e308)
 
 
 def test_safety_damping_1e300_is_refused_in_a_file_and_live():
-    _same_problem({"safety": {"damping": 1e300}}, "safety.damping", lambda s: s.set_safety(damping=1e300),
-                  r"^safety.damping: must be in \[0, 1\]; got 1e\+300$")
+    _same_problem(
+        {"safety": {"damping": 1e300}},
+        "safety.damping",
+        lambda s: s.set_safety(damping=1e300),
+        r"^safety.damping: must be in \[0, 1\]; got 1e\+300$",
+    )
 
 
 def test_huge_process_noise_is_refused_in_a_file_and_live():
-    _same_problem({"estimator": {"Q": 1.7e308}}, "estimator.Q", lambda s: s.set_estimator(Q=1.7e308),
-                  r"^estimator.Q: eigenvalues must lie in \[1e-24, 1\] m\^2")
+    _same_problem(
+        {"estimator": {"Q": 1.7e308}},
+        "estimator.Q",
+        lambda s: s.set_estimator(Q=1.7e308),
+        r"^estimator.Q: eigenvalues must lie in \[1e-24, 1\] m\^2",
+    )
 
 
 def test_tiny_d_with_a_bent_q0_is_refused():
@@ -94,36 +106,48 @@ def test_x0_of_1e300_is_refused():
     assert (err.key, err.problem) == ("estimator.x0[0]", "must be in (0, 5] m; got 1e+300")
 
 
-@pytest.mark.parametrize("mapping,key", [
-    ({"obstacles": [{"radius": 1e300}]}, "obstacles[0].radius"),
-    ({"robot": {"radius": 1e300}}, "robot.radius"),
-    ({"target": {"circle": {"radius": 1e300}}}, "target.circle.radius"),
-])
+@pytest.mark.parametrize(
+    "mapping,key",
+    [
+        ({"obstacles": [{"radius": 1e300}]}, "obstacles[0].radius"),
+        ({"robot": {"radius": 1e300}}, "robot.radius"),
+        ({"target": {"circle": {"radius": 1e300}}}, "target.circle.radius"),
+    ],
+)
 def test_radius_of_1e300_is_refused(mapping, key):
     err = _file_error(mapping)
     assert err.key == key and err.problem.endswith("got 1e+300")
 
 
-@pytest.mark.parametrize("mapping,key", [
-    ({"target": {"position": [0.0, 1e300, 0.1]}}, "target.position[1]"),
-    ({"obstacles": [{"position": [1e300, 0.0, 0.1]}]}, "obstacles[0].position[0]"),
-    ({"obstacles": [{"waypoints": [[0.0, 0.0, 0.0, 0.1], [1.0, 0.0, 0.0, 1e300]]}]}, "obstacles[0].waypoints[1][3]"),
-    ({"target": {"circle": {"center": [0.0, 0.0, -1e300]}}}, "target.circle.center[2]"),
-])
+@pytest.mark.parametrize(
+    "mapping,key",
+    [
+        ({"target": {"position": [0.0, 1e300, 0.1]}}, "target.position[1]"),
+        ({"obstacles": [{"position": [1e300, 0.0, 0.1]}]}, "obstacles[0].position[0]"),
+        (
+            {"obstacles": [{"waypoints": [[0.0, 0.0, 0.0, 0.1], [1.0, 0.0, 0.0, 1e300]]}]},
+            "obstacles[0].waypoints[1][3]",
+        ),
+        ({"target": {"circle": {"center": [0.0, 0.0, -1e300]}}}, "target.circle.center[2]"),
+    ],
+)
 def test_positions_of_1e300_are_refused(mapping, key):
     err = _file_error(mapping)
     assert err.key == key and err.problem in ("must be in [-5, 5] m; got 1e+300", "must be in [-5, 5] m; got -1e+300")
 
 
 def test_a_seed_of_4300_digits_is_one_line_not_a_traceback():
-    err = _file_error({"seed": 10 ** 4300})
+    err = _file_error({"seed": 10**4300})
     assert err.key == "seed"
     assert err.problem == "must be an integer in [0, 9223372036854775807]; got an integer of about 4301 digits"
-    assert _file_error({"seed": 2 ** 63}).key == "seed"
-    assert parse_scenario({"seed": 2 ** 63 - 1}).seed == 2 ** 63 - 1
+    assert _file_error({"seed": 2**63}).key == "seed"
+    assert parse_scenario({"seed": 2**63 - 1}).seed == 2**63 - 1
     sim = Simulation(load_scenario("circle"))
-    with pytest.raises(ValueError, match=r"^seed: must be an integer in \[0, 9223372036854775807\]; got an integer of about 4301 digits$"):
-        sim.reset(seed=10 ** 4300)
+    with pytest.raises(
+        ValueError,
+        match=r"^seed: must be an integer in \[0, 9223372036854775807\]; got an integer of about 4301 digits$",
+    ):
+        sim.reset(seed=10**4300)
     assert sim.seed == 0
 
 
@@ -193,8 +217,11 @@ def test_round_trip_after_live_changes():
     sim.set_safety(margin=0.002, hull_lateral=False, lookahead=3)
     sim.set_planner("paper")
     sim.add_obstacle(ObstacleSpec(radius=0.004, position=np.array([0.0, 0.05, 0.06]), velocity=[0.0, -0.01, 0.0]))
-    sim.add_obstacle(ObstacleSpec(radius=0.003, position=(0.05, 0.0, 0.09),
-                                  waypoints=((0.0, 0.05, 0.0, 0.09), (2.0, -0.05, 0.0, 0.09))))
+    sim.add_obstacle(
+        ObstacleSpec(
+            radius=0.003, position=(0.05, 0.0, 0.09), waypoints=((0.0, 0.05, 0.0, 0.09), (2.0, -0.05, 0.0, 0.09))
+        )
+    )
     sc = sim.scenario
     assert sc.field.psp == (1.0, 0.5, 0.25) and isinstance(sc.field.psp, tuple)
     assert sc.estimator.Q == ((1e-10, 0.0, 0.0), (0.0, 2e-10, 0.0), (0.0, 0.0, 3e-10))
@@ -203,7 +230,7 @@ def test_round_trip_after_live_changes():
     assert again == sc
     # and the same meaning: a fresh run of either gives the same ticks
     a, b = Simulation(sc).run(steps=15), Simulation(again).run(steps=15)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.q_est, y.q_est)
         np.testing.assert_array_equal(x.obstacle_positions, y.obstacle_positions)
 
@@ -284,7 +311,7 @@ def test_run_steps_are_checked():
     with pytest.raises(ValueError, match=r"^steps: must be an integer; got 1e\+300 \(a float\)$"):
         sim.run(steps=1e300)
     with pytest.raises(ValueError, match=r"^steps: must be an integer in \[0, 10000000\]; got 100000000000000000000$"):
-        sim.run(steps=10 ** 20)
+        sim.run(steps=10**20)
     assert sim.k == 0
 
 
@@ -294,15 +321,45 @@ def test_run_steps_are_checked():
 
 _NAN = float("nan")
 _BAD_SCALARS = st.one_of(
-    st.sampled_from([_NAN, math.inf, -math.inf, 1e300, -1e300, 1.7e308, 10 ** 400, -(10 ** 400), None, "0.01", b"x",
-                     {}, object(), complex(0.01, 0.0), np.float64(_NAN)]),
-    st.floats(min_value=2e7, allow_infinity=True), st.floats(max_value=-2e7, allow_infinity=True),
-    st.integers(min_value=2 ** 63, max_value=10 ** 30), st.integers(max_value=-(10 ** 8), min_value=-(10 ** 30)),
+    st.sampled_from(
+        [
+            _NAN,
+            math.inf,
+            -math.inf,
+            1e300,
+            -1e300,
+            1.7e308,
+            10**400,
+            -(10**400),
+            None,
+            "0.01",
+            b"x",
+            {},
+            object(),
+            complex(0.01, 0.0),
+            np.float64(_NAN),
+        ]
+    ),
+    st.floats(min_value=2e7, allow_infinity=True),
+    st.floats(max_value=-2e7, allow_infinity=True),
+    st.integers(min_value=2**63, max_value=10**30),
+    st.integers(max_value=-(10**8), min_value=-(10**30)),
 )
-_BAD_ARRAYS = st.sampled_from([
-    [], [_NAN] * 3, [1e300] * 3, [None] * 3, ["0.1"] * 3, [[0.0, 0.0]] * 3, np.zeros((3, 2)), np.full(3, np.nan),
-    np.full((3, 3), 1e300), [[1e-8, 0.0, 0.0], [0.0, _NAN, 0.0], [0.0, 0.0, 1e-8]], [0.1, "x", 0.1],
-])
+_BAD_ARRAYS = st.sampled_from(
+    [
+        [],
+        [_NAN] * 3,
+        [1e300] * 3,
+        [None] * 3,
+        ["0.1"] * 3,
+        [[0.0, 0.0]] * 3,
+        np.zeros((3, 2)),
+        np.full(3, np.nan),
+        np.full((3, 3), 1e300),
+        [[1e-8, 0.0, 0.0], [0.0, _NAN, 0.0], [0.0, 0.0, 1e-8]],
+        [0.1, "x", 0.1],
+    ]
+)
 _BAD = st.one_of(_BAD_SCALARS, _BAD_ARRAYS)
 
 _SAFETY_NAMES = [f.name for f in dataclasses.fields(SafetyParams)]
@@ -310,10 +367,12 @@ _SAFETY_NAMES = [f.name for f in dataclasses.fields(SafetyParams)]
 
 def _calls():
     """(description, call(sim, bad)) pairs: each passes one bad value to the library."""
+
     def replace_in(table, name):
         def call(sim, bad):
             record = dataclasses.replace(getattr(sim.scenario, table), **{name: bad})
             sim.reset(scenario=dataclasses.replace(sim.scenario, **{table: record}))
+
         return call
 
     calls = [
@@ -340,28 +399,46 @@ def _calls():
     for name in ("sigma", "dropout"):
         calls.append((f"set_sensor {name}", lambda s, v, n=name: s.set_sensor(**{n: v})))
     for name in ("radius", "position", "velocity", "waypoints"):
-        calls.append((f"add_obstacle {name}",
-                      lambda s, v, n=name: s.add_obstacle(dataclasses.replace(ObstacleSpec(), **{n: v}))))
-    for table, names in (("robot", ("d", "radius", "q0", "q_min", "q_max", "speed_max", "process_sigma")),
-                         ("estimator", ("Q", "R", "P0", "x0", "iterations")), ("sensor", ("sigma", "dropout"))):
+        calls.append(
+            (f"add_obstacle {name}", lambda s, v, n=name: s.add_obstacle(dataclasses.replace(ObstacleSpec(), **{n: v})))
+        )
+    for table, names in (
+        ("robot", ("d", "radius", "q0", "q_min", "q_max", "speed_max", "process_sigma")),
+        ("estimator", ("Q", "R", "P0", "x0", "iterations")),
+        ("sensor", ("sigma", "dropout")),
+    ):
         calls += [(f"reset {table}.{name}", replace_in(table, name)) for name in names]
-    calls += [(f"reset {name}", lambda s, v, n=name: s.reset(scenario=dataclasses.replace(s.scenario, **{n: v})))
-              for name in ("name", "duration", "dt", "seed", "planner", "target", "obstacles")]
+    calls += [
+        (f"reset {name}", lambda s, v, n=name: s.reset(scenario=dataclasses.replace(s.scenario, **{n: v})))
+        for name in ("name", "duration", "dt", "seed", "planner", "target", "obstacles")
+    ]
     return calls
 
 
 # None means "leave unchanged" for these, so it is not a bad value there
-_NONE_IS_VALID = {"set_obstacle_motion velocity", "reset seed", "reset scenario", "run steps", "add_obstacle waypoints",
-                  "set_estimator Q", "set_estimator R", "set_sensor sigma", "set_sensor dropout", "reset target"}
+_NONE_IS_VALID = {
+    "set_obstacle_motion velocity",
+    "reset seed",
+    "reset scenario",
+    "run steps",
+    "add_obstacle waypoints",
+    "set_estimator Q",
+    "set_estimator R",
+    "set_sensor sigma",
+    "set_sensor dropout",
+    "reset target",
+}
 _CALLS = _calls()
 
 
 def _valid_there(label, value) -> bool:
     """The few pool values that are valid for one call: None (leave unchanged),
     an empty obstacle list, any string as a name."""
-    return ((value is None and label in _NONE_IS_VALID)
-            or (label == "reset obstacles" and isinstance(value, list) and value == [])
-            or (label == "reset name" and isinstance(value, str)))
+    return (
+        (value is None and label in _NONE_IS_VALID)
+        or (label == "reset obstacles" and isinstance(value, list) and value == [])
+        or (label == "reset name" and isinstance(value, str))
+    )
 
 
 @pytest.fixture(scope="module")
@@ -411,14 +488,25 @@ def test_every_call_of_the_property_is_reached(running):
 
 
 _ANY = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-(10 ** 30), max_value=10 ** 30),
-    st.sampled_from([0, 1, -1, 0.0, 1e-300, 5e-324, 1e300, 1.7e308, 0.1, 0.05, 0.012, True, "random", "safe", "x", None]),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(min_value=-(10**30), max_value=10**30),
+    st.sampled_from(
+        [0, 1, -1, 0.0, 1e-300, 5e-324, 1e300, 1.7e308, 0.1, 0.05, 0.012, True, "random", "safe", "x", None]
+    ),
     st.lists(st.floats(min_value=-0.2, max_value=0.2), min_size=0, max_size=5),
     st.lists(st.lists(st.floats(min_value=-0.2, max_value=1.0), min_size=3, max_size=4), min_size=1, max_size=4),
-    st.dictionaries(st.sampled_from(["radius", "center", "period", "x"]), st.floats(min_value=-1, max_value=1), max_size=2),
+    st.dictionaries(
+        st.sampled_from(["radius", "center", "period", "x"]), st.floats(min_value=-1, max_value=1), max_size=2
+    ),
 )
-_RECORD_OF = {"robot": RobotParams(), "estimator": EstimatorParams(), "sensor": SensorParams(),
-              "field": FieldParams(), "safety": SafetyParams(), "obstacles": ObstacleSpec()}
+_RECORD_OF = {
+    "robot": RobotParams(),
+    "estimator": EstimatorParams(),
+    "sensor": SensorParams(),
+    "field": FieldParams(),
+    "safety": SafetyParams(),
+    "obstacles": ObstacleSpec(),
+}
 _FIELDS = {table: [f.name for f in dataclasses.fields(record)] for table, record in _RECORD_OF.items()}
 _FIELDS["target"] = ["position", "circle"]
 
@@ -438,8 +526,9 @@ def _scaled(value):
 
 _NEAR = {
     ("target", "position"): _scaled((0.01, 0.01, 0.097)),
-    ("target", "circle"): st.fixed_dictionaries({}, optional={"center": _scaled((0.0, 0.01, 0.09)),
-                                                               "radius": _scaled(0.015), "period": _scaled(-5.0)}),
+    ("target", "circle"): st.fixed_dictionaries(
+        {}, optional={"center": _scaled((0.0, 0.01, 0.09)), "radius": _scaled(0.015), "period": _scaled(-5.0)}
+    ),
     ("obstacles", "waypoints"): st.just([[0.0, 0.05, 0.0, 0.09], [2.0, -0.05, 0.0, 0.09]]),
     ("obstacles", "velocity"): _scaled((-0.01, 0.002, 0.0)),
 }
@@ -456,7 +545,12 @@ def _value(table, name):
 @st.composite
 def _mappings(draw):
     mapping = {}
-    top = {"duration": _scaled(2.0), "dt": _scaled(0.025), "seed": st.integers(0, 10), "planner": st.sampled_from(PLANNERS)}
+    top = {
+        "duration": _scaled(2.0),
+        "dt": _scaled(0.025),
+        "seed": st.integers(0, 10),
+        "planner": st.sampled_from(PLANNERS),
+    }
     for key in draw(st.lists(st.sampled_from(sorted(top)), unique=True, max_size=3)):
         mapping[key] = draw(st.one_of(top[key], top[key], _ANY))
     for table in draw(st.lists(st.sampled_from(sorted(_FIELDS)), unique=True, max_size=3)):
@@ -465,9 +559,15 @@ def _mappings(draw):
         names = draw(st.lists(st.sampled_from(_FIELDS[table]), unique=True, min_size=1, max_size=3))
         mapping[table] = {name: draw(_value(table, name)) for name in names}
     if draw(st.booleans()):
-        mapping["obstacles"] = [{name: draw(_value("obstacles", name)) for name in draw(st.lists(
-            st.sampled_from(["radius", "position", "velocity", "waypoints"]), unique=True, max_size=2))}
-            for _ in range(draw(st.integers(0, 2)))]
+        mapping["obstacles"] = [
+            {
+                name: draw(_value("obstacles", name))
+                for name in draw(
+                    st.lists(st.sampled_from(["radius", "position", "velocity", "waypoints"]), unique=True, max_size=2)
+                )
+            }
+            for _ in range(draw(st.integers(0, 2)))
+        ]
     return mapping
 
 

@@ -22,9 +22,14 @@ bounds and fallback), ``safe``.
 
 from __future__ import annotations
 
+# isort: off
 # registration order is the order of names(): safe, paper, none
-from . import safe, paper, none  # noqa: I001  (import order = registration order)
-from .barriers import N_BODY_POINTS, STATIC_SPEED, _BODY_XI, barrier_rows
+from . import safe as safe
+from . import paper as paper
+from . import none as none
+
+# isort: on
+from .barriers import N_BODY_POINTS, STATIC_SPEED, barrier_rows
 from .field import attractive_velocity, repulsive_velocity
 from .nominal import RHO_FLOOR, dls_lambda, dls_solve, nominal_command
 from .none import plan_none

@@ -23,8 +23,20 @@ from .. import kinematics
 from ..params import RobotParams, SafetyParams
 from .records import ObstacleState, obstacle_arrays
 
-__all__ = ["N_BODY_POINTS", "STATIC_SPEED", "BarrierFamily", "HullFrame", "body_grid", "sphere_family",
-           "hull_frame", "hull_side", "hull_cross_section", "hull_family", "assemble_rows", "barrier_rows"]
+__all__ = [
+    "N_BODY_POINTS",
+    "STATIC_SPEED",
+    "BarrierFamily",
+    "HullFrame",
+    "body_grid",
+    "sphere_family",
+    "hull_frame",
+    "hull_side",
+    "hull_cross_section",
+    "hull_family",
+    "assemble_rows",
+    "barrier_rows",
+]
 
 #: Body points constrained by the safety filter, besides each obstacle's
 #: continuous closest point: 20 backbone points from xi = 0.05 to the tip (5 mm
@@ -142,9 +154,11 @@ def hull_cross_section(diff, frame: HullFrame, R, hull_stretch):
     r_good = np.sqrt(a_pos * a_pos + c_ex * c_ex)
     wrong = a_s < 0.0
     d_perp = np.where(wrong, np.abs(c_ex) + a_s, r_good)
-    n_good = np.where(r_good[..., None] > 1e-9,
-                      (a_pos[..., None] * w_side + c_ex[..., None] * up[None, :, :]) / np.maximum(r_good, 1e-9)[..., None],
-                      w_side)
+    n_good = np.where(
+        r_good[..., None] > 1e-9,
+        (a_pos[..., None] * w_side + c_ex[..., None] * up[None, :, :]) / np.maximum(r_good, 1e-9)[..., None],
+        w_side,
+    )
     n_wrong = w_side + np.sign(c_ex)[..., None] * up[None, :, :]
     n_perp = np.where(wrong[..., None], n_wrong, n_good)
     return d_par, d_perp, n_perp
@@ -175,8 +189,11 @@ def hull_family(d_par, d_perp, n_perp, frame: HullFrame, R, safety: SafetyParams
     x_apex = d_par - apex[None, :]
     r_apex = np.sqrt(x_apex * x_apex + d_perp * d_perp)
     to_apex = x_apex[..., None] * v_hat[None, :, :] + d_perp[..., None] * n_perp
-    g = np.where(beyond[..., None], to_apex / np.maximum(r_apex, 1e-12)[..., None],
-                 cb[None, :, None] * v_hat[None, :, :] + sb[None, :, None] * n_perp)
+    g = np.where(
+        beyond[..., None],
+        to_apex / np.maximum(r_apex, 1e-12)[..., None],
+        cb[None, :, None] * v_hat[None, :, :] + sb[None, :, None] * n_perp,
+    )
     h = np.where(beyond, r_apex, cb * d_par + sb * d_perp - R)
     g_u = g
     if safety.hull_lateral:
@@ -204,8 +221,15 @@ def assemble_rows(families: Sequence[BarrierFamily], J, JPJ, vel, safety: Safety
     return np.concatenate(A_out), np.concatenate(b_out)
 
 
-def barrier_rows(q_hat, P, obstacles: Sequence[ObstacleState], robot: RobotParams, safety: SafetyParams, closest_xi,
-                 unc_bound=math.inf):
+def barrier_rows(
+    q_hat,
+    P,
+    obstacles: Sequence[ObstacleState],
+    robot: RobotParams,
+    safety: SafetyParams,
+    closest_xi,
+    unc_bound=math.inf,
+):
     """Control-barrier constraints A u >= b of the safety filter, for the
     (point, obstacle) pairs whose barrier value h is under ``safety.activation``.
 

@@ -51,8 +51,18 @@ def dls_lambda(J_tip, damping):
     return float(damping) * math.sqrt(float(np.sum(J_tip * J_tip)) / 3.0)
 
 
-def nominal_command(q_hat, target, target_velocity, obstacles: Sequence[ObstacleState], robot: RobotParams,
-                    fieldp: FieldParams, lam, J_tip, p_tip, closest=None):
+def nominal_command(
+    q_hat,
+    target,
+    target_velocity,
+    obstacles: Sequence[ObstacleState],
+    robot: RobotParams,
+    fieldp: FieldParams,
+    lam,
+    J_tip,
+    p_tip,
+    closest=None,
+):
     """The ``safe`` planner's nominal command: the paper's field, as an engineer would evaluate it.
 
     v_att = -c (p_tip - p_d) + dp_d/dt: eq. (26) at the estimated tip plus the

@@ -15,7 +15,9 @@ from .registry import register
 __all__ = ["plan_paper"]
 
 
-def plan_paper(q_hat, target, obstacles: Sequence[ObstacleState], robot: RobotParams, fieldp: FieldParams) -> PlanResult:
+def plan_paper(
+    q_hat, target, obstacles: Sequence[ObstacleState], robot: RobotParams, fieldp: FieldParams
+) -> PlanResult:
     """Eq. (29) as printed: u = J_e^-1 v_att + J_a^-1 v_rep.
 
     v_att from eq. (26) at the estimated tip toward ``target`` (zero when
@@ -52,7 +54,10 @@ def plan_paper(q_hat, target, obstacles: Sequence[ObstacleState], robot: RobotPa
     )
 
 
-@register("paper", parameters=("field",),
-          description="eq. (26), (27), (29) as printed: closest PSP to the closest obstacle, plain inverses")
+@register(
+    "paper",
+    parameters=("field",),
+    description="eq. (26), (27), (29) as printed: closest PSP to the closest obstacle, plain inverses",
+)
 def _plan(inp: PlanInput, robot: RobotParams, fieldp: FieldParams, safety: SafetyParams) -> PlanResult:
     return plan_paper(inp.q_hat, inp.target, inp.obstacles, robot, fieldp)

@@ -7,8 +7,16 @@ import numpy as np
 
 from ..params import RobotParams
 
-__all__ = ["QP_REGULARISER", "QP_SLACK_WEIGHT", "speed_limited", "speed_bounds", "in_box", "scale_into_box",
-           "solve_safety_qp", "fallback_command"]
+__all__ = [
+    "QP_REGULARISER",
+    "QP_SLACK_WEIGHT",
+    "speed_limited",
+    "speed_bounds",
+    "in_box",
+    "scale_into_box",
+    "solve_safety_qp",
+    "fallback_command",
+]
 
 #: Tikhonov weight on ||u - u_nom||^2 in the filter's objective, relative to
 #: ||J_tip (u - u_nom)||^2 (J_tip's singular values are about 0.6 .. 3).
@@ -53,11 +61,11 @@ def scale_into_box(u, lo, hi):
     if not (np.all(lo <= 0.0) and np.all(hi >= 0.0)):
         return np.clip(u, lo, hi)
     t = 1.0
-    for ui, l, h in zip(u.tolist(), lo.tolist(), hi.tolist()):
-        if ui > h:
-            t = min(t, h / ui)
-        elif ui < l:
-            t = min(t, l / ui)
+    for ui, lo_i, hi_i in zip(u.tolist(), lo.tolist(), hi.tolist(), strict=True):
+        if ui > hi_i:
+            t = min(t, hi_i / ui)
+        elif ui < lo_i:
+            t = min(t, lo_i / ui)
     return u * max(t, 0.0)
 
 
@@ -91,10 +99,10 @@ def solve_safety_qp(J_tip, u_nom, A, b, lo, hi, speed_max):
     C[3, :m] = 1.0
     bb[:m] = b / vmax
     C[3, m] = 1.0  # s >= 0
-    C[:3, m + 1:m + 4] = np.eye(3)
-    bb[m + 1:m + 4] = lo / vmax
-    C[:3, m + 4:m + 7] = -np.eye(3)
-    bb[m + 4:m + 7] = -hi / vmax
+    C[:3, m + 1 : m + 4] = np.eye(3)
+    bb[m + 1 : m + 4] = lo / vmax
+    C[:3, m + 4 : m + 7] = -np.eye(3)
+    bb[m + 4 : m + 7] = -hi / vmax
     x = quadprog.solve_qp(G, a, C, bb, 0)[0]
     u = np.clip(x[:3] * vmax, lo, hi)  # remove round-off outside the box
     return u, max(float(x[3]), 0.0) * vmax

@@ -54,8 +54,17 @@ class Proximity:
     """k sigma of the tip position from P, m (bounds the rows' uncertainty margin)."""
 
 
-def proximity(q_hat, P, obstacles: Sequence[ObstacleState], psp_points, p_tip, J_tip, robot: RobotParams,
-              fieldp: FieldParams, safety: SafetyParams) -> Proximity:
+def proximity(
+    q_hat,
+    P,
+    obstacles: Sequence[ObstacleState],
+    psp_points,
+    p_tip,
+    J_tip,
+    robot: RobotParams,
+    fieldp: FieldParams,
+    safety: SafetyParams,
+) -> Proximity:
     """A cheap screen, then the continuous closest points only when needed.
 
     An obstacle farther than the field's rho0 and the filter's reach
@@ -104,12 +113,23 @@ def _filtered(J_tip, u_nom, lo, hi, q_hat, P, obstacles, robot, safety, near: Pr
         if safety.hull_lateral and A.shape[0] > 0:
             # the fallback steps along the clearances' full gradients (their own rate of increase),
             # not the hull rows' across-the-path control part
-            A, b, _ = barrier_rows(q_hat, P, obstacles, robot, dataclasses.replace(safety, hull_lateral=False),
-                                   near.closest[0], 2.0 * near.unc)
+            A, b, _ = barrier_rows(
+                q_hat,
+                P,
+                obstacles,
+                robot,
+                dataclasses.replace(safety, hull_lateral=False),
+                near.closest[0],
+                2.0 * near.unc,
+            )
         u = fallback_command(A, b, lo, hi, u_nom)
         extras["qp"] = -1.0
-        return PlanResult(u=u, status=f"fallback: QP failed ({exc}); stepping along the worst barrier's gradient",
-                          extras=extras, **common)
+        return PlanResult(
+            u=u,
+            status=f"fallback: QP failed ({exc}); stepping along the worst barrier's gradient",
+            extras=extras,
+            **common,
+        )
     extras["qp"] = 1.0
     extras["slack"] = slack
     if A.shape[0] == 0:
@@ -155,8 +175,9 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     P = np.asarray(P, dtype=float)
     zero = np.zeros(3)
     if not (q_hat.shape == (3,) and np.all(np.isfinite(q_hat)) and P.shape == (3, 3) and np.all(np.isfinite(P))):
-        return PlanResult(u=zero, v_att=zero, v_rep=zero, psp_points=np.zeros((len(psp), 3)),
-                          status="hold: estimate not finite")
+        return PlanResult(
+            u=zero, v_att=zero, v_rep=zero, psp_points=np.zeros((len(psp), 3)), status="hold: estimate not finite"
+        )
     d = robot.d
     psp_points = _points(q_hat, psp, d)
     if not converged:
@@ -166,19 +187,38 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     J_tip = kinematics.jacobian(q_hat, 1.0, d)
     lam = dls_lambda(J_tip, safety.damping)
     near = proximity(q_hat, P, obstacles, psp_points, p_tip, J_tip, robot, fieldp, safety)
-    u_nom, v_att, v_rep, _ = nominal_command(q_hat, target, target_velocity,
-                                             obstacles if near.closest is not None else (),
-                                             robot, fieldp, lam, J_tip, p_tip, near.closest)
+    u_nom, v_att, v_rep, _ = nominal_command(
+        q_hat,
+        target,
+        target_velocity,
+        obstacles if near.closest is not None else (),
+        robot,
+        fieldp,
+        lam,
+        J_tip,
+        p_tip,
+        near.closest,
+    )
     u_nom, _ = speed_limited(u_nom, robot.speed_max)
     lo, hi = speed_bounds(q_hat, robot, dt)
-    common = dict(v_att=v_att, v_rep=v_rep, psp_points=psp_points, active_psp=near.active_psp,
-                  active_xi=near.active_xi, clearance_est=near.clearance_est)
+    common = dict(
+        v_att=v_att,
+        v_rep=v_rep,
+        psp_points=psp_points,
+        active_psp=near.active_psp,
+        active_xi=near.active_xi,
+        clearance_est=near.clearance_est,
+    )
     extras = {"slack": 0.0, "qp": 0.0, "lambda": lam}
     return _filtered(J_tip, u_nom, lo, hi, q_hat, P, obstacles, robot, safety, near, common, extras)
 
 
-@register("safe", parameters=("field", "safety"),
-          description="the field on surface distances with damped inverses, filtered by control barriers")
+@register(
+    "safe",
+    parameters=("field", "safety"),
+    description="the field on surface distances with damped inverses, filtered by control barriers",
+)
 def _plan(inp: PlanInput, robot: RobotParams, fieldp: FieldParams, safety: SafetyParams) -> PlanResult:
-    return plan_safe(inp.q_hat, inp.P, inp.target, inp.target_velocity, inp.obstacles, robot, fieldp, safety,
-                     inp.dt, inp.converged)
+    return plan_safe(
+        inp.q_hat, inp.P, inp.target, inp.target_velocity, inp.obstacles, robot, fieldp, safety, inp.dt, inp.converged
+    )

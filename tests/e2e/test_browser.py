@@ -5,17 +5,15 @@ from __future__ import annotations
 
 import io
 import math
-import re
-import threading
 import time
 
 import msgspec
 import numpy as np
 import pytest
+import viser.transforms as vtf
 import zstandard
 from PIL import Image
 
-import viser.transforms as vtf
 from app.scene import GIZMO_SCALE
 from continuum import geometry, kinematics
 
@@ -95,7 +93,8 @@ def test_the_number_fields_are_there_and_dragging_a_track_changes_the_server(pag
     g = app.gui
     for key in ("Q", "R", "eta", "rho0", "c", "sigma", "dropout"):
         field = g.sliders[key]
-        page.wait_until(lambda: box_text(page, field) == field.text(), 30, f"the {key} box to show {field.text()!r}")
+        shown = f"the {key} box to show {field.text()!r}"
+        page.wait_until(lambda field=field: box_text(page, field) == field.text(), 30, shown)
     assert box_text(page, g.sliders["rho0"]) == "65 mm"  # the value itself, in its unit
     before = app.sim.ekf.Q[0, 0]
     assert before == pytest.approx(1e-10)

@@ -8,9 +8,7 @@ import http.server
 import threading
 
 import pytest
-
 import viser
-
 from conftest import Page, free_port  # this folder is on sys.path (no package)
 
 
