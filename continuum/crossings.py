@@ -42,7 +42,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 
 from . import kinematics
-from .params import ObstacleSpec, RobotParams, Scenario, TargetSpec
+from .params import ObstacleSpec, RobotParams, Scenario, TargetSpec, Vec3
 
 __all__ = [
     "CROSSING_TARGET",
@@ -73,6 +73,12 @@ class Crossing:
     """m/s."""
     radius: float = 0.005
     """Obstacle radius, m."""
+
+
+def _vec3(v) -> Vec3:
+    """Three floats from a length-3 array."""
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)
 
 
 def target_tendons(target=CROSSING_TARGET, robot: Optional[RobotParams] = None, iterations: int = 30):
@@ -149,12 +155,12 @@ def crossing_scenario(
         seed=int(seed),
         planner=planner,
         robot=robot,
-        target=TargetSpec(position=tuple(float(v) for v in target)),
+        target=TargetSpec(position=_vec3(target)),
         obstacles=(
             ObstacleSpec(
                 radius=crossing.radius,
-                position=tuple(float(v) for v in start),
-                velocity=tuple(float(v) for v in crossing.speed * e),
+                position=_vec3(start),
+                velocity=_vec3(crossing.speed * e),
             ),
         ),
     )
@@ -206,11 +212,11 @@ def random_crossings(
     out: List[Scenario] = []
     while len(out) < n:
         c = Crossing(
-            xi=float(rng.uniform(*xi_range)),
+            xi=float(rng.uniform(xi_range[0], xi_range[1])),
             heading=float(rng.uniform(0.0, 2.0 * math.pi)),
-            offset=float(rng.uniform(*offset_range)),
+            offset=float(rng.uniform(offset_range[0], offset_range[1])),
             side=int(rng.choice([-1, 1])),
-            speed=float(rng.uniform(*speed_range)),
+            speed=float(rng.uniform(speed_range[0], speed_range[1])),
             radius=radius,
         )
         run_seed = int(rng.integers(0, 2**31 - 1))

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Optional
+from typing import Deque, Optional
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -134,7 +134,7 @@ class TendonEKF:
         """Last innovation y - p(x_pred, 1), m (None before the first update or on dropout)."""
         self.nis: Optional[float] = None
         """Last normalised innovation squared y^T S^-1 y (None on dropout)."""
-        self._nis_recent = deque(maxlen=int(nis_window))
+        self._nis_recent: Deque[float] = deque(maxlen=int(nis_window))
         self.updates = 0
         """Measurement updates accepted so far."""
         self.rejected_updates = 0
@@ -216,7 +216,7 @@ class TendonEKF:
         x_prior, P_prior = ekf.x.copy(), ekf.P.copy()
         try:
             nu, S = self._update(z, x_prior, P_prior)
-            ok = np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P)) and np.all(np.isfinite(S))
+            ok = bool(np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P)) and np.all(np.isfinite(S)))
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             ok = False  # e.g. S singular or overflowing under absurd Q/R/P
         if not ok:

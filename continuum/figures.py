@@ -21,7 +21,7 @@ does, only for ``--out``).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
@@ -247,7 +247,7 @@ def _limits(points: np.ndarray, pad: float = 0.01):
     return lo, hi
 
 
-def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Sequence[int] = None) -> Figure:
+def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Optional[Sequence[int]] = None) -> Figure:
     """Fig. 7/8: the arm at 4 instants (upper-left, upper-right, lower-left,
     lower-right). True backbone solid red inside a translucent body tube,
     estimated backbone dashed blue with its PSPs, obstacles as grey spheres

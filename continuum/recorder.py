@@ -164,8 +164,8 @@ class Recorder:
         }
         for name, value in scalars.items():
             rows[name].append(value)
-        for name, value in vectors.items():
-            rows[name].append(value)
+        for name, vec in vectors.items():
+            rows[name].append(vec)
         rows["status"].append(str(plan.status))
         pos = np.asarray(tick.obstacle_positions, dtype=float).reshape(-1, 3)
         rad = np.asarray(tick.obstacle_radii, dtype=float).reshape(-1)
@@ -202,7 +202,8 @@ class Recorder:
         """Write :meth:`arrays` to a compressed ``.npz`` (no pickles: load with
         ``np.load(path)``). Returns the path."""
         path = Path(path)
-        np.savez_compressed(path, **self.arrays())
+        # numpy's stub checks **kwds against allow_pickle: bool as well
+        np.savez_compressed(path, **self.arrays())  # type: ignore[arg-type]
         return path
 
     def columns(self) -> Dict[str, np.ndarray]:

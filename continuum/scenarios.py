@@ -312,7 +312,7 @@ def builtin_path(name: str):
     """The packaged TOML file of a built-in scenario (a Traversable)."""
     if name not in BUILTIN_NAMES:
         raise ScenarioError(name, None, _unknown_name_message(name))
-    return resources.files("continuum").joinpath("builtin_scenarios", f"{name}.toml")
+    return resources.files("continuum").joinpath("builtin_scenarios").joinpath(f"{name}.toml")
 
 
 def _unknown_name_message(name: str) -> str:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import List, Optional, Sequence, Tuple
+from typing import Any, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -152,7 +152,7 @@ class Simulation:
     def _replace(self, **changes) -> None:
         self._scenario = dataclasses.replace(self._scenario, **changes)
 
-    def _changed(self, table: str, changes) -> object:
+    def _changed(self, table: str, changes) -> Any:
         """The scenario's record ``table`` with ``changes``, checked (nothing is applied)."""
         return validation.check_changes(table, getattr(self._scenario, table), changes)
 

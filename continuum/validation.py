@@ -27,7 +27,7 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, Mapping, Set, Tuple
 
 import numpy as np
 
@@ -113,8 +113,8 @@ class Rule:
     """
 
     kind: str
-    lo: Optional[float] = None
-    hi: Optional[float] = None
+    lo: float = -math.inf
+    hi: float = math.inf
     lo_open: bool = False
     unit: str = ""
     size: int = 3
@@ -178,7 +178,7 @@ RULES: Mapping[str, Rule] = {
 _SAFETY_DEFAULT_RULE = Rule("real", 0.0, 1e6)
 
 #: The record class of each table, for :func:`check_record` / :func:`check_changes`.
-_RECORDS = {
+_RECORDS: Dict[str, type] = {
     "robot": RobotParams,
     "estimator": EstimatorParams,
     "sensor": SensorParams,
@@ -342,7 +342,8 @@ def _covariance(key: str, value, rule: Rule):
         x = _real(key, value, Rule("real", -math.inf, math.inf))
         if not x > 0.0:
             raise ParameterError(key, f"must be positive definite (a number > 0 times I); got {x!r}")
-        stored, matrix = x, x * np.eye(3)
+        stored: Any = x
+        matrix = x * np.eye(3)
     else:
         if isinstance(value, np.ndarray) and value.shape != (3, 3):
             raise ParameterError(key, f"must be {what}; got an array of shape {value.shape}")
@@ -528,21 +529,21 @@ def _check_obstacle(obstacle: ObstacleSpec, prefix: str, given) -> None:
         )
 
 
-_CROSS_RULES = {"robot": _check_robot, "obstacles": _check_obstacle}
+_CROSS_RULES: Dict[str, Callable[[Any, str, Set[str]], None]] = {"robot": _check_robot, "obstacles": _check_obstacle}
 
 
 def _table_of(prefix: str) -> str:
     return re.sub(r"\[\d+\]$", "", prefix)
 
 
-def check_changes(prefix: str, record, changes: Mapping[str, Any]):
+def check_changes(prefix: str, record, changes: Mapping[str, Any]) -> Any:
     """``record`` with ``changes`` applied, every changed value checked by
     its rule and the record's cross-field rules checked; ``prefix`` is the
     record's dotted key (``field``, ``obstacles[2]``). Unknown names and
     refused values raise ParameterError; ``record`` itself never changes."""
     table = _table_of(prefix)
     names = [f.name for f in dataclasses.fields(record)]
-    values = {}
+    values: Dict[str, Any] = {}
     for name, value in changes.items():
         if name not in names:
             raise ParameterError(f"{prefix}.{name}", f"unknown parameter (valid: {', '.join(names)})")
@@ -565,7 +566,7 @@ def check_record(prefix: str, record):
         name = expected.__name__ if expected else "record"
         article = "an" if name[0] in "AEIOU" else "a"
         raise ParameterError(prefix, f"must be {article} {name}; got {show(record)} ({kind_of(record)})")
-    return check_changes(prefix, record, {f.name: getattr(record, f.name) for f in dataclasses.fields(record)})
+    return check_changes(prefix, record, {f.name: getattr(record, f.name) for f in dataclasses.fields(expected)})
 
 
 def _check_target(target, dt: float):

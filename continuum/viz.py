@@ -129,8 +129,8 @@ def parallel_transport_frames(points, normal0=None):
         # re-orthogonalise against round-off
         vb = vx * bx + vy * by + vz * bz
         vx, vy, vz = vx - vb * bx, vy - vb * by, vz - vb * bz
-        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
-        vx, vy, vz = vx / nv, vy / nv, vz / nv
+        norm_v = math.sqrt(vx * vx + vy * vy + vz * vz)
+        vx, vy, vz = vx / norm_v, vy / norm_v, vz / norm_v
         out.append((vx, vy, vz))
     N = np.array(out)
     B = np.cross(T, N)

@@ -100,8 +100,9 @@ def _filtered(J_tip, u_nom, lo, hi, q_hat, P, obstacles, robot, safety, near: Pr
     """The safety filter's command (items 4-6 of :func:`plan_safe`)."""
     A = np.zeros((0, 3))
     b = np.zeros(0)
+    closest_xi = None if near.closest is None else near.closest[0]  # not None when in_reach
     if near.in_reach:
-        A, b, extras["h_min"] = barrier_rows(q_hat, P, obstacles, robot, safety, near.closest[0], 2.0 * near.unc)
+        A, b, extras["h_min"] = barrier_rows(q_hat, P, obstacles, robot, safety, closest_xi, 2.0 * near.unc)
     common = dict(common, active_constraints=int(A.shape[0]))
     if A.shape[0] == 0 and in_box(u_nom, lo, hi):
         return PlanResult(u=u_nom, status="ok", extras=extras, **common)
@@ -119,7 +120,7 @@ def _filtered(J_tip, u_nom, lo, hi, q_hat, P, obstacles, robot, safety, near: Pr
                 obstacles,
                 robot,
                 dataclasses.replace(safety, hull_lateral=False),
-                near.closest[0],
+                closest_xi,
                 2.0 * near.unc,
             )
         u = fallback_command(A, b, lo, hi, u_nom)
