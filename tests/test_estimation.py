@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import chi2
 
 from continuum import kinematics as K
-from continuum.estimation import TendonEKF, as_covariance
+from continuum.estimation import MIN_UPDATES, NIS_GATE, TendonEKF, as_covariance
 from continuum.params import EstimatorParams, RobotParams, Scenario, SensorParams
 from continuum.simulation import Simulation
 
@@ -123,6 +123,31 @@ def test_bad_measurement_or_input_is_rejected_and_state_unchanged():
     assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))
     np.testing.assert_allclose(ekf.x, x, atol=1e-15)
     np.testing.assert_allclose(ekf.P, P + 1e-10 * np.eye(3), rtol=1e-12)  # one predict: P + Q
+
+
+def test_convergence_gate_follows_its_definition():
+    q = np.array([0.1, 0.1, 0.1])
+    P0 = np.diag([4e-6, 1e-6, 2.5e-7])
+    ekf = TendonEKF(q, P0, 1e-10, 1e-8, DT, D)
+    J = K.jacobian(q, 1.0, D)
+    sigma_ref = np.sqrt(np.max(np.linalg.eigvalsh(J @ P0 @ J.T)))
+    gate = ekf.convergence(sigma_gate=1.0)
+    assert gate.tip_sigma == pytest.approx(sigma_ref, rel=1e-12)
+    assert (gate.windowed_nis, gate.converged) == (None, False)  # no measurement yet
+    tip = K.position(q, 1.0, D)
+    rng = np.random.default_rng(3)
+    for k in range(MIN_UPDATES):
+        assert not ekf.convergence(sigma_gate=1.0).converged, k  # fewer than MIN_UPDATES updates
+        ekf.step(np.zeros(3), tip + 1e-4 * rng.standard_normal(3))
+    gate = ekf.convergence(sigma_gate=1.0)
+    assert ekf.updates == MIN_UPDATES and gate.windowed_nis < NIS_GATE and gate.converged
+    assert not ekf.convergence(sigma_gate=0.5 * gate.tip_sigma).converged
+    # a filter whose R is far too small for the data fails the NIS part
+    tight = TendonEKF(q, 1e-12, 1e-14, 1e-14, DT, D)
+    for _ in range(MIN_UPDATES):
+        tight.step(np.zeros(3), tip + 1e-3 * rng.standard_normal(3))
+    gate = tight.convergence(sigma_gate=1.0)
+    assert gate.windowed_nis > NIS_GATE and not gate.converged
 
 
 # ---- closed loop ----------------------------------------------------------------------
