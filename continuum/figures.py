@@ -247,6 +247,31 @@ def _limits(points: np.ndarray, pad: float = 0.01):
     return lo, hi
 
 
+def _draw_obstacles(ax, i, opos, orad, present, lo, hi) -> None:
+    """The obstacles present at tick i as grey spheres, each with its whole
+    path dotted (clipped to the cube [lo, hi])."""
+    for j in np.flatnonzero(present[i]):
+        sx, sy, sz = (c * _MM for c in _sphere(opos[i, j], orad[i, j]))
+        ax.plot_surface(sx, sy, sz, color="0.15", alpha=0.85, linewidth=0, shade=True)
+        path = opos[present[:, j], j].copy()
+        inside = np.all((path >= lo) & (path <= hi), axis=1)
+        path[~inside] = np.nan
+        ax.plot(*(path * _MM).T, color="0.4", lw=0.8, ls=":")
+
+
+def _style_panel(ax, lo, hi) -> None:
+    """The common cube [lo, hi] (m, shown in mm), its labels and the view."""
+    ax.set_xlim(lo[0] * _MM, hi[0] * _MM)
+    ax.set_ylim(lo[1] * _MM, hi[1] * _MM)
+    ax.set_zlim(lo[2] * _MM, hi[2] * _MM)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x (mm)", fontsize=8, labelpad=-2)
+    ax.set_ylabel("y (mm)", fontsize=8, labelpad=-2)
+    ax.set_zlabel("z (mm)", fontsize=8, labelpad=-2)
+    ax.tick_params(labelsize=7, pad=0)
+    ax.view_init(elev=22, azim=-55)
+
+
 def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Optional[Sequence[int]] = None) -> Figure:
     """Fig. 7/8: the arm at 4 instants (upper-left, upper-right, lower-left,
     lower-right). True backbone solid red inside a translucent body tube,
@@ -281,13 +306,7 @@ def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Optional[S
         be = kinematics.position(q_e, xi, d) * _MM
         tx, ty, tz = (c * _MM for c in _tube(q_t, d, float(scenario.robot.radius)))
         ax.plot_surface(tx, ty, tz, color=_TRUE, alpha=0.12, linewidth=0, shade=False)
-        for j in np.flatnonzero(present[i]):
-            sx, sy, sz = (c * _MM for c in _sphere(opos[i, j], orad[i, j]))
-            ax.plot_surface(sx, sy, sz, color="0.15", alpha=0.85, linewidth=0, shade=True)
-            path = opos[present[:, j], j].copy()
-            inside = np.all((path >= lo) & (path <= hi), axis=1)
-            path[~inside] = np.nan
-            ax.plot(*(path * _MM).T, color="0.4", lw=0.8, ls=":")
+        _draw_obstacles(ax, i, opos, orad, present, lo, hi)
         ax.plot(bt[:, 0], bt[:, 1], bt[:, 2], color=_TRUE, lw=2.5, label="true backbone")
         ax.plot(be[:, 0], be[:, 1], be[:, 2], color=_EST, lw=1.6, ls="--", label="estimated")
         pp = kinematics.position(q_e, psp, d) * _MM
@@ -304,15 +323,7 @@ def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Optional[S
         if has_target:
             tg = arrays["target"][i] * _MM
             ax.scatter(*tg, color="red", edgecolor="k", linewidth=0.6, s=45, depthshade=False, label="target")
-        ax.set_xlim(lo[0] * _MM, hi[0] * _MM)
-        ax.set_ylim(lo[1] * _MM, hi[1] * _MM)
-        ax.set_zlim(lo[2] * _MM, hi[2] * _MM)
-        ax.set_box_aspect((1, 1, 1))
-        ax.set_xlabel("x (mm)", fontsize=8, labelpad=-2)
-        ax.set_ylabel("y (mm)", fontsize=8, labelpad=-2)
-        ax.set_zlabel("z (mm)", fontsize=8, labelpad=-2)
-        ax.tick_params(labelsize=7, pad=0)
-        ax.view_init(elev=22, azim=-55)
+        _style_panel(ax, lo, hi)
         label = f"t = {arrays['t'][i]:.2f} s"
         if arrays["has_obstacle"][i]:
             h = arrays["clearance_true"][i] * _MM
