@@ -42,7 +42,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 
 from . import kinematics
-from .params import ObstacleSpec, RobotParams, Scenario, TargetSpec
+from .params import ObstacleSpec, RobotParams, Scenario, TargetSpec, Vec3
 
 __all__ = [
     "CROSSING_TARGET",
@@ -75,6 +75,12 @@ class Crossing:
     """Obstacle radius, m."""
 
 
+def _vec3(v) -> Vec3:
+    """Three floats from a length-3 array."""
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)
+
+
 def target_tendons(target=CROSSING_TARGET, robot: Optional[RobotParams] = None, iterations: int = 30):
     """Tendon lengths whose tip is at ``target`` (Newton on eq. (5), from q0).
 
@@ -101,10 +107,17 @@ def _segment_distance(points, a, b):
     return np.linalg.norm(points - (a + t[..., None] * ab), axis=-1)
 
 
-def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = None,
-                      target=CROSSING_TARGET, robot: Optional[RobotParams] = None,
-                      start_clearance: float = 0.06, pass_distance: float = 0.06, settle: float = 5.0,
-                      planner: str = "safe") -> Scenario:
+def crossing_scenario(
+    crossing: Crossing,
+    seed: int = 0,
+    name: Optional[str] = None,
+    target=CROSSING_TARGET,
+    robot: Optional[RobotParams] = None,
+    start_clearance: float = 0.06,
+    pass_distance: float = 0.06,
+    settle: float = 5.0,
+    planner: str = "safe",
+) -> Scenario:
     """The :class:`Scenario` of one crossing.
 
     The line of travel passes through p(q_target, xi) + side * offset * n with
@@ -120,8 +133,9 @@ def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = N
     n = np.cross([0.0, 0.0, 1.0], e)
     p_cross = kinematics.position(q_t, float(crossing.xi), robot.d) + crossing.side * crossing.offset * n
     xi = np.linspace(0.0, 1.0, 101)
-    bodies = np.concatenate([kinematics.position(np.array(robot.q0, dtype=float), xi, robot.d),
-                             kinematics.position(q_t, xi, robot.d)])
+    bodies = np.concatenate(
+        [kinematics.position(np.array(robot.q0, dtype=float), xi, robot.d), kinematics.position(q_t, xi, robot.d)]
+    )
     D = 0.06
     while True:
         start = p_cross - D * e
@@ -130,8 +144,10 @@ def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = N
             break
         D += 0.005
     duration = (D + pass_distance) / crossing.speed + settle
-    desc = (f"crossing: xi {crossing.xi:.3f}, heading {math.degrees(crossing.heading):.1f} deg, "
-            f"offset {crossing.side * crossing.offset * 1e3:+.1f} mm, speed {crossing.speed * 1e3:.1f} mm/s")
+    desc = (
+        f"crossing: xi {crossing.xi:.3f}, heading {math.degrees(crossing.heading):.1f} deg, "
+        f"offset {crossing.side * crossing.offset * 1e3:+.1f} mm, speed {crossing.speed * 1e3:.1f} mm/s"
+    )
     return Scenario(
         name=name or "crossing",
         description=desc,
@@ -139,9 +155,14 @@ def crossing_scenario(crossing: Crossing, seed: int = 0, name: Optional[str] = N
         seed=int(seed),
         planner=planner,
         robot=robot,
-        target=TargetSpec(position=tuple(float(v) for v in target)),
-        obstacles=(ObstacleSpec(radius=crossing.radius, position=tuple(float(v) for v in start),
-                                velocity=tuple(float(v) for v in crossing.speed * e)),),
+        target=TargetSpec(position=_vec3(target)),
+        obstacles=(
+            ObstacleSpec(
+                radius=crossing.radius,
+                position=_vec3(start),
+                velocity=_vec3(crossing.speed * e),
+            ),
+        ),
     )
 
 
@@ -167,10 +188,19 @@ def best_static_clearance(scenario: Scenario, steps: int = 17) -> float:
     return float(np.max(clear))
 
 
-def random_crossings(seed: int, n: int = 32, *, xi_range: Sequence[float] = (0.3, 1.0),
-                     offset_range: Sequence[float] = (0.0, 0.015), speed_range: Sequence[float] = (0.004, 0.012),
-                     radius: float = 0.005, feasible_only: bool = False, margin: float = 0.0015,
-                     robot: Optional[RobotParams] = None, planner: str = "safe") -> List[Scenario]:
+def random_crossings(
+    seed: int,
+    n: int = 32,
+    *,
+    xi_range: Sequence[float] = (0.3, 1.0),
+    offset_range: Sequence[float] = (0.0, 0.015),
+    speed_range: Sequence[float] = (0.004, 0.012),
+    radius: float = 0.005,
+    feasible_only: bool = False,
+    margin: float = 0.0015,
+    robot: Optional[RobotParams] = None,
+    planner: str = "safe",
+) -> List[Scenario]:
     """``n`` random crossings (module docstring), reproducible from ``seed``.
 
     Each scenario's own ``seed`` (the EKF's initial estimate, the sensor noise)
@@ -182,11 +212,11 @@ def random_crossings(seed: int, n: int = 32, *, xi_range: Sequence[float] = (0.3
     out: List[Scenario] = []
     while len(out) < n:
         c = Crossing(
-            xi=float(rng.uniform(*xi_range)),
+            xi=float(rng.uniform(xi_range[0], xi_range[1])),
             heading=float(rng.uniform(0.0, 2.0 * math.pi)),
-            offset=float(rng.uniform(*offset_range)),
+            offset=float(rng.uniform(offset_range[0], offset_range[1])),
             side=int(rng.choice([-1, 1])),
-            speed=float(rng.uniform(*speed_range)),
+            speed=float(rng.uniform(speed_range[0], speed_range[1])),
             radius=radius,
         )
         run_seed = int(rng.integers(0, 2**31 - 1))

@@ -20,9 +20,8 @@ does, only for ``--out``).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
@@ -32,8 +31,17 @@ from mpl_toolkits.mplot3d import Axes3D  # noqa: E402,F401  (registers the 3-D p
 from . import kinematics  # noqa: E402
 from .metrics import STATE_SETTLE_M, TIP_SETTLE_M  # noqa: E402
 
-__all__ = ["FIGURES", "DPI", "write_figures", "snapshot_instants",
-           "plot_tendons", "plot_tip", "plot_clearance", "plot_tip_error", "plot_snapshots"]
+__all__ = [
+    "FIGURES",
+    "DPI",
+    "write_figures",
+    "snapshot_instants",
+    "plot_tendons",
+    "plot_tip",
+    "plot_clearance",
+    "plot_tip_error",
+    "plot_snapshots",
+]
 
 #: Resolution of every figure, dots per inch.
 DPI = 100
@@ -46,8 +54,8 @@ FIGURES = {
     "snapshots.png": (11.0, 10.0),
 }
 
-_TRUE = "#d62728"   # red, as the paper's true / measured curves
-_EST = "#1f77b4"    # blue, as the paper's estimates
+_TRUE = "#d62728"  # red, as the paper's true / measured curves
+_EST = "#1f77b4"  # blue, as the paper's estimates
 _MM = 1e3
 
 
@@ -90,8 +98,10 @@ def plot_tip(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     axes = fig.subplots(3, 1, sharex=True)
     t = arrays["t"]
     measured = arrays["measured"]
-    has_target = scenario.target is not None and (scenario.target.position is not None or scenario.target.circle is not None)
-    for i, (ax, c) in enumerate(zip(axes, "xyz")):
+    has_target = scenario.target is not None and (
+        scenario.target.position is not None or scenario.target.circle is not None
+    )
+    for i, (ax, c) in enumerate(zip(axes, "xyz", strict=True)):
         meas = np.where(measured, arrays["tip_meas"][:, i], np.nan) * _MM
         ax.plot(t, meas, color=_TRUE, lw=0.8, label="measured (true + noise)")
         ax.plot(t, arrays["tip_est"][:, i] * _MM, color=_EST, lw=1.4, ls="--", label="estimated (EKF)")
@@ -109,7 +119,7 @@ def _runs(mask: np.ndarray) -> List[tuple]:
     """Contiguous runs of True in a boolean series: [(start, stop), ...]."""
     m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
     edges = np.flatnonzero(np.diff(m.astype(int)))
-    return list(zip(edges[0::2], edges[1::2]))
+    return list(zip(edges[0::2], edges[1::2], strict=True))
 
 
 def plot_clearance(arrays: Dict[str, np.ndarray], scenario) -> Figure:
@@ -119,7 +129,9 @@ def plot_clearance(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     ax = fig.subplots()
     t = arrays["t"]
     if not np.any(arrays["has_obstacle"]):
-        ax.text(0.5, 0.5, "no obstacles in this scenario", ha="center", va="center", transform=ax.transAxes, fontsize=14)
+        ax.text(
+            0.5, 0.5, "no obstacles in this scenario", ha="center", va="center", transform=ax.transAxes, fontsize=14
+        )
         ax.set_xlim(t[0] if t.size else 0.0, t[-1] if t.size else 1.0)
     else:
         h = arrays["clearance_true"] * _MM
@@ -130,14 +142,21 @@ def plot_clearance(arrays: Dict[str, np.ndarray], scenario) -> Figure:
         dt = float(scenario.dt)
         collided = arrays["collision"]
         for k, (a, b) in enumerate(_runs(collided)):
-            ax.axvspan(t[a] - dt / 2, t[b - 1] + dt / 2, color=_TRUE, alpha=0.2, lw=0,
-                       label="collision" if k == 0 else None)
+            ax.axvspan(
+                t[a] - dt / 2, t[b - 1] + dt / 2, color=_TRUE, alpha=0.2, lw=0, label="collision" if k == 0 else None
+            )
         if np.any(collided):
             ax.plot(t[collided], h[collided], "|", color=_TRUE, ms=8)
         n = int(np.sum(collided))
         i = int(np.nanargmin(h))
-        ax.annotate(f"min {h[i]:.2f} mm at t = {t[i]:.2f} s", xy=(t[i], h[i]), xytext=(10, 20),
-                    textcoords="offset points", fontsize=9, arrowprops=dict(arrowstyle="->", lw=0.8))
+        ax.annotate(
+            f"min {h[i]:.2f} mm at t = {t[i]:.2f} s",
+            xy=(t[i], h[i]),
+            xytext=(10, 20),
+            textcoords="offset points",
+            fontsize=9,
+            arrowprops=dict(arrowstyle="->", lw=0.8),
+        )
         ax.set_title(f"{n} collision tick{'s' if n != 1 else ''} of {t.size}", fontsize=10)
         ax.legend(loc="best", fontsize=8)
     ax.set_xlabel("t (s)")
@@ -153,7 +172,9 @@ def plot_tip_error(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     fig = _new("tip_error.png")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     t = arrays["t"]
-    has_target = scenario.target is not None and (scenario.target.position is not None or scenario.target.circle is not None)
+    has_target = scenario.target is not None and (
+        scenario.target.position is not None or scenario.target.circle is not None
+    )
     err = np.linalg.norm(arrays["tip_true"] - arrays["target"], axis=1) * _MM
     ax1.plot(t, err, color="k", lw=1.4)
     ax1.set_ylabel("|tip - target| (mm)" if has_target else "|tip - initial tip| (mm)")
@@ -165,7 +186,9 @@ def plot_tip_error(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     ax2.semilogy(t, np.maximum(tip_est_err, tiny) * _MM, color=_EST, lw=1.2, label="|tip_est - tip_true|")
     ax2.semilogy(t, np.maximum(q_err, tiny) * _MM, color="#2ca02c", lw=1.2, label="max |l_est - l_true|")
     ax2.axhline(TIP_SETTLE_M * _MM, color=_EST, lw=0.8, ls="--", label=f"{TIP_SETTLE_M * _MM:g} mm (tip settle)")
-    ax2.axhline(STATE_SETTLE_M * _MM, color="#2ca02c", lw=0.8, ls="--", label=f"{STATE_SETTLE_M * _MM:g} mm (state settle)")
+    ax2.axhline(
+        STATE_SETTLE_M * _MM, color="#2ca02c", lw=0.8, ls="--", label=f"{STATE_SETTLE_M * _MM:g} mm (state settle)"
+    )
     ax2.set_ylabel("estimation error (mm)")
     ax2.set_xlabel("t (s)")
     ax2.grid(alpha=0.3, which="both")
@@ -187,8 +210,10 @@ def snapshot_instants(arrays: Dict[str, np.ndarray], count: int = 4) -> List[int
         return even
     t = arrays["t"]
     i_min = int(np.nanargmin(np.where(arrays["has_obstacle"], arrays["clearance_true"], np.inf)))
+
     def at(time):
         return int(np.clip(np.searchsorted(t, time), 0, n - 1))
+
     picks = sorted({at(t[i_min] - 3.0), i_min, at(t[i_min] + 2.5), at(t[i_min] + 5.0)})
     return picks if len(picks) == count else even
 
@@ -222,7 +247,32 @@ def _limits(points: np.ndarray, pad: float = 0.01):
     return lo, hi
 
 
-def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Sequence[int] = None) -> Figure:
+def _draw_obstacles(ax, i, opos, orad, present, lo, hi) -> None:
+    """The obstacles present at tick i as grey spheres, each with its whole
+    path dotted (clipped to the cube [lo, hi])."""
+    for j in np.flatnonzero(present[i]):
+        sx, sy, sz = (c * _MM for c in _sphere(opos[i, j], orad[i, j]))
+        ax.plot_surface(sx, sy, sz, color="0.15", alpha=0.85, linewidth=0, shade=True)
+        path = opos[present[:, j], j].copy()
+        inside = np.all((path >= lo) & (path <= hi), axis=1)
+        path[~inside] = np.nan
+        ax.plot(*(path * _MM).T, color="0.4", lw=0.8, ls=":")
+
+
+def _style_panel(ax, lo, hi) -> None:
+    """The common cube [lo, hi] (m, shown in mm), its labels and the view."""
+    ax.set_xlim(lo[0] * _MM, hi[0] * _MM)
+    ax.set_ylim(lo[1] * _MM, hi[1] * _MM)
+    ax.set_zlim(lo[2] * _MM, hi[2] * _MM)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x (mm)", fontsize=8, labelpad=-2)
+    ax.set_ylabel("y (mm)", fontsize=8, labelpad=-2)
+    ax.set_zlabel("z (mm)", fontsize=8, labelpad=-2)
+    ax.tick_params(labelsize=7, pad=0)
+    ax.view_init(elev=22, azim=-55)
+
+
+def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Optional[Sequence[int]] = None) -> Figure:
     """Fig. 7/8: the arm at 4 instants (upper-left, upper-right, lower-left,
     lower-right). True backbone solid red inside a translucent body tube,
     estimated backbone dashed blue with its PSPs, obstacles as grey spheres
@@ -256,13 +306,7 @@ def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Sequence[i
         be = kinematics.position(q_e, xi, d) * _MM
         tx, ty, tz = (c * _MM for c in _tube(q_t, d, float(scenario.robot.radius)))
         ax.plot_surface(tx, ty, tz, color=_TRUE, alpha=0.12, linewidth=0, shade=False)
-        for j in np.flatnonzero(present[i]):
-            sx, sy, sz = (c * _MM for c in _sphere(opos[i, j], orad[i, j]))
-            ax.plot_surface(sx, sy, sz, color="0.15", alpha=0.85, linewidth=0, shade=True)
-            path = opos[present[:, j], j].copy()
-            inside = np.all((path >= lo) & (path <= hi), axis=1)
-            path[~inside] = np.nan
-            ax.plot(*(path * _MM).T, color="0.4", lw=0.8, ls=":")
+        _draw_obstacles(ax, i, opos, orad, present, lo, hi)
         ax.plot(bt[:, 0], bt[:, 1], bt[:, 2], color=_TRUE, lw=2.5, label="true backbone")
         ax.plot(be[:, 0], be[:, 1], be[:, 2], color=_EST, lw=1.6, ls="--", label="estimated")
         pp = kinematics.position(q_e, psp, d) * _MM
@@ -279,15 +323,7 @@ def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Sequence[i
         if has_target:
             tg = arrays["target"][i] * _MM
             ax.scatter(*tg, color="red", edgecolor="k", linewidth=0.6, s=45, depthshade=False, label="target")
-        ax.set_xlim(lo[0] * _MM, hi[0] * _MM)
-        ax.set_ylim(lo[1] * _MM, hi[1] * _MM)
-        ax.set_zlim(lo[2] * _MM, hi[2] * _MM)
-        ax.set_box_aspect((1, 1, 1))
-        ax.set_xlabel("x (mm)", fontsize=8, labelpad=-2)
-        ax.set_ylabel("y (mm)", fontsize=8, labelpad=-2)
-        ax.set_zlabel("z (mm)", fontsize=8, labelpad=-2)
-        ax.tick_params(labelsize=7, pad=0)
-        ax.view_init(elev=22, azim=-55)
+        _style_panel(ax, lo, hi)
         label = f"t = {arrays['t'][i]:.2f} s"
         if arrays["has_obstacle"][i]:
             h = arrays["clearance_true"][i] * _MM

@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import chi2
 
 from continuum import kinematics as K
-from continuum.estimation import TendonEKF, as_covariance
+from continuum.estimation import MIN_UPDATES, NIS_GATE, TendonEKF, as_covariance
 from continuum.params import EstimatorParams, RobotParams, Scenario, SensorParams
 from continuum.simulation import Simulation
 
@@ -122,6 +122,32 @@ def test_bad_measurement_or_input_is_rejected_and_state_unchanged():
     # the rejected u left nothing behind; the rejected z came after a predict
     assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))
     np.testing.assert_allclose(ekf.x, x, atol=1e-15)
+    np.testing.assert_allclose(ekf.P, P + 1e-10 * np.eye(3), rtol=1e-12)  # one predict: P + Q
+
+
+def test_convergence_gate_follows_its_definition():
+    q = np.array([0.1, 0.1, 0.1])
+    P0 = np.diag([4e-6, 1e-6, 2.5e-7])
+    ekf = TendonEKF(q, P0, 1e-10, 1e-8, DT, D)
+    J = K.jacobian(q, 1.0, D)
+    sigma_ref = np.sqrt(np.max(np.linalg.eigvalsh(J @ P0 @ J.T)))
+    gate = ekf.convergence(sigma_gate=1.0)
+    assert gate.tip_sigma == pytest.approx(sigma_ref, rel=1e-12)
+    assert (gate.windowed_nis, gate.converged) == (None, False)  # no measurement yet
+    tip = K.position(q, 1.0, D)
+    rng = np.random.default_rng(3)
+    for k in range(MIN_UPDATES):
+        assert not ekf.convergence(sigma_gate=1.0).converged, k  # fewer than MIN_UPDATES updates
+        ekf.step(np.zeros(3), tip + 1e-4 * rng.standard_normal(3))
+    gate = ekf.convergence(sigma_gate=1.0)
+    assert ekf.updates == MIN_UPDATES and gate.windowed_nis < NIS_GATE and gate.converged
+    assert not ekf.convergence(sigma_gate=0.5 * gate.tip_sigma).converged
+    # a filter whose R is far too small for the data fails the NIS part
+    tight = TendonEKF(q, 1e-12, 1e-14, 1e-14, DT, D)
+    for _ in range(MIN_UPDATES):
+        tight.step(np.zeros(3), tip + 1e-3 * rng.standard_normal(3))
+    gate = tight.convergence(sigma_gate=1.0)
+    assert gate.windowed_nis > NIS_GATE and not gate.converged
 
 
 # ---- closed loop ----------------------------------------------------------------------
@@ -222,7 +248,7 @@ def test_single_pass_eq_22_is_overconfident_in_the_transient_only():
     """Eq. (22) as printed (iterations = 1): the first update from a 10 mm
     prior against a 0.1 mm sensor is one large linearised step that leaves
     ~1 mm of error while P shrinks to ~0.1 mm, so the mean NEES is far above
-    the band at 0.5 s; from about 2 s on it is inside (README, "Estimator")."""
+    the band at 0.5 s; from about 2 s on it is inside."""
     runs = 50
     times = [0.5, 2.0, 3.0, 4.0]
     lo, hi = chi2_band(runs)
@@ -245,7 +271,7 @@ def test_same_check_flags_a_filter_whose_r_is_100x_too_small():
 
 def test_paper_r_with_paper_noise_gives_small_nis():
     """Table I's R = 2.5e-7 against sigma = 1e-4 (variance 1e-8): mean NIS near
-    3 * 1e-8 / 2.5e-7 = 0.12 rather than 3 (GUIDE section 3)."""
+    3 * 1e-8 / 2.5e-7 = 0.12 rather than 3."""
     ticks = Simulation(zero_input(1, R=2.5e-7)).run()
     nis = np.array([k.nis for k in ticks[80:]])
     assert 0.06 < nis.mean() < 0.25
@@ -254,6 +280,6 @@ def test_paper_r_with_paper_noise_gives_small_nis():
 @pytest.mark.parametrize("P0, R", [(1e300, 1e-8), (1e-4, 1e-300), (1e-300, 1e-300)])
 def test_absurd_covariances_never_put_nan_in_the_state(P0, R):
     ekf = TendonEKF([0.1, 0.1, 0.1], P0, 1e-10, R, DT, D, iterations=5)
-    for k in range(5):
+    for _ in range(5):
         ekf.step([0.001, 0.0, -0.001], [0.001, 0.002, 0.099])
         assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))
