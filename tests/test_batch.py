@@ -1,0 +1,126 @@
+"""The batched engine against the simulation it batches: every run of a batch
+gives the metrics of Simulation + metrics.summarize for the same scenario and seed."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from continuum import metrics, scenarios
+from continuum.batch import IEKF_TOL, NIS_WINDOW, run_batch, shape_key
+from continuum.estimation import TendonEKF
+from continuum.params import ObstacleSpec
+from continuum.simulation import Simulation
+
+#: Keys that depend on the machine's speed, not on the run.
+TIMING_KEYS = ("wall_s", "steps_per_s")
+#: Lengths and times are compared to this (m, s); counts and settle times exactly.
+TOL = 1e-9
+
+
+def reference(scenario):
+    sim = Simulation(scenario)
+    return metrics.summarize(sim.run(), sim.scenario, 1.0)
+
+
+def assert_same_metrics(got, ref):
+    assert set(got) == set(ref)
+    for key, want in ref.items():
+        if key in TIMING_KEYS:
+            continue
+        have = got[key]
+        if isinstance(want, float) and not key.endswith("settle_s"):
+            assert isinstance(have, float), (key, have, want)
+            assert abs(have - want) <= TOL * (1.0 + abs(want)), (key, have, want)
+        else:
+            assert have == want, (key, have, want)
+
+
+def variant(name, planner, duration, dropout=0.0, **changes):
+    sc = scenarios.load_scenario(name)
+    return dataclasses.replace(sc, planner=planner, duration=duration,
+                               sensor=dataclasses.replace(sc.sensor, dropout=dropout), **changes)
+
+
+def several_obstacles(planner, duration):
+    """obstacle-mid-x with two more obstacles: one on waypoints, one static near the tip."""
+    sc = variant("obstacle-mid-x", planner, duration, dropout=0.1)
+    extra = (ObstacleSpec(radius=0.006, position=(-0.06, 0.02, 0.08),
+                          waypoints=((0.0, -0.06, 0.02, 0.08), (2.0, -0.01, 0.02, 0.08), (5.0, -0.01, -0.05, 0.07))),
+             ObstacleSpec(radius=0.004, position=(0.03, 0.03, 0.1)))
+    return dataclasses.replace(sc, obstacles=sc.obstacles + extra)
+
+
+def check_batch(base, seeds=(0, 1, 2)):
+    runs = [dataclasses.replace(base, seed=s) for s in seeds]
+    got = run_batch(runs)
+    assert len(got) == len(runs)
+    refs = [reference(sc) for sc in runs]
+    for g, r in zip(got, refs):
+        assert_same_metrics(g, r)
+    return got, refs
+
+
+def test_ekf_constants_are_tendon_ekf_defaults():
+    ekf = TendonEKF(np.full(3, 0.1), 1e-4, 1e-10, 1e-8, 0.025)
+    assert ekf.tol == IEKF_TOL
+    assert ekf._nis_recent.maxlen == NIS_WINDOW
+
+
+def test_none_with_dropout_equals_simulation():
+    got, _ = check_batch(variant("zero-input", "none", 3.0, dropout=0.3))
+    assert all(g["dropout_steps"] > 0 for g in got)
+
+
+@pytest.mark.parametrize("name", ["obstacle-tip", "obstacle-mid-x", "circle"])
+def test_paper_equals_simulation(name):
+    got, _ = check_batch(variant(name, "paper", 6.0, dropout=0.1))
+    assert all(g["dropout_steps"] > 0 for g in got)
+
+
+def test_paper_preset_one_pass_update_equals_simulation():
+    check_batch(scenarios.paper_preset(variant("obstacle-mid-y", "paper", 8.0)))
+
+
+def test_paper_collides_on_mid_x_and_matches():
+    """A run that collides: the collision count and first collision time match exactly."""
+    got, refs = check_batch(variant("obstacle-mid-x", "paper", 10.0), seeds=(0, 1))
+    assert all(r["collisions"] > 0 for r in refs)
+
+
+@pytest.mark.parametrize("planner", ["none", "paper"])
+def test_several_obstacles_equal_simulation(planner):
+    check_batch(several_obstacles(planner, 6.0))
+
+
+def test_mixed_parameters_in_one_batch():
+    """Runs with different gains, noise and covariances share a batch."""
+    base = variant("obstacle-tip", "paper", 5.0, dropout=0.05)
+    runs = [
+        dataclasses.replace(base, seed=3, field=dataclasses.replace(base.field, eta=1e-8, rho0=0.03)),
+        dataclasses.replace(base, seed=4, sensor=dataclasses.replace(base.sensor, sigma=5e-4, dropout=0.0),
+                            estimator=dataclasses.replace(base.estimator, R=2.5e-7, iterations=1)),
+        dataclasses.replace(base, seed=5, robot=dataclasses.replace(base.robot, speed_max=0.01, process_sigma=1e-6)),
+    ]
+    for g, sc in zip(run_batch(runs), runs):
+        assert_same_metrics(g, reference(sc))
+
+
+@pytest.mark.slow
+def test_safe_equals_simulation():
+    check_batch(variant("obstacle-mid-y", "safe", 8.0, dropout=0.1), seeds=(0, 1))
+
+
+@pytest.mark.slow
+def test_safe_several_obstacles_equal_simulation():
+    check_batch(several_obstacles("safe", 6.0), seeds=(0, 1))
+
+
+def test_shapes_must_agree():
+    a = variant("obstacle-tip", "paper", 2.0)
+    b = dataclasses.replace(a, duration=3.0)
+    assert shape_key(a) != shape_key(b)
+    with pytest.raises(ValueError, match="must share planner, obstacle count"):
+        run_batch([a, b])
+    with pytest.raises(ValueError, match="at least one scenario"):
+        run_batch([])
