@@ -97,9 +97,16 @@ def _along(q, xi, d):
 
 
 def _position_abs(a, b, s):
-    f1, f2 = kinematics._fs(a * a + b * b)
+    """p = (a s f1, b s f1, s f2) of continuum.kinematics with f1 = (1 - cos r)/r^2
+    = sinc(r/2)^2 / 2 and f2 = sin(r)/r = sinc(r), r = sqrt(a^2 + b^2): no
+    cancellation, so no series branch is needed."""
+    r = np.sqrt(a * a + b * b)
+    r = np.where(r == 0.0, 1e-20, r)  # sinc(1e-20) is exactly 1
+    half = 0.5 * r
+    sinc_half = np.sin(half) / half
+    f1 = 0.5 * sinc_half * sinc_half
     sf1 = s * f1
-    return np.stack([a * sf1, b * sf1, s * f2], axis=-1)
+    return np.stack([a * sf1, b * sf1, s * (np.sin(r) / r)], axis=-1)
 
 
 def position_b(q, xi, d):
@@ -172,35 +179,45 @@ def closest_points_b(q, centres, d, samples: int = CLEARANCE_SAMPLES):
 # small batched linear algebra with the single-run fallback of a singular matrix
 
 
-def _solve(A, b):
-    """x with A x = b per run (A (B, 3, 3), b (B, 3)) and a (B,) mask of the
-    runs where A was singular (x = NaN there)."""
-    try:
-        return np.linalg.solve(A, b[..., None])[..., 0], np.zeros(A.shape[0], dtype=bool)
-    except np.linalg.LinAlgError:
-        x = np.full(b.shape, np.nan)
-        bad = np.zeros(A.shape[0], dtype=bool)
-        for i in range(A.shape[0]):
-            try:
-                x[i] = np.linalg.solve(A[i], b[i])
-            except np.linalg.LinAlgError:
-                bad[i] = True
-        return x, bad
-
-
 def _inv(A):
-    """A^-1 per run and a mask of the singular ones (NaN there)."""
-    try:
-        return np.linalg.inv(A), np.zeros(A.shape[0], dtype=bool)
-    except np.linalg.LinAlgError:
-        out = np.full(A.shape, np.nan)
-        bad = np.zeros(A.shape[0], dtype=bool)
-        for i in range(A.shape[0]):
-            try:
-                out[i] = np.linalg.inv(A[i])
-            except np.linalg.LinAlgError:
-                bad[i] = True
-        return out, bad
+    """A^-1 of each 3x3 (adjugate over determinant) and the mask of the runs
+    where it does not exist (determinant 0 or not finite; NaN/inf there)."""
+    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
+    d, e, f = A[:, 1, 0], A[:, 1, 1], A[:, 1, 2]
+    g, h, i = A[:, 2, 0], A[:, 2, 1], A[:, 2, 2]
+    out = np.empty_like(A)
+    out[:, 0, 0] = e * i - f * h
+    out[:, 1, 0] = f * g - d * i
+    out[:, 2, 0] = d * h - e * g
+    out[:, 0, 1] = c * h - b * i
+    out[:, 1, 1] = a * i - c * g
+    out[:, 2, 1] = b * g - a * h
+    out[:, 0, 2] = b * f - c * e
+    out[:, 1, 2] = c * d - a * f
+    out[:, 2, 2] = a * e - b * d
+    det = a * out[:, 0, 0] + b * out[:, 1, 0] + c * out[:, 2, 0]
+    singular = ~(np.isfinite(det) & (det != 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return out / det[:, None, None], singular
+
+
+def _solve(A, b):
+    """x with A x = b per run (A (B, 3, 3), b (B, 3)) and the (B,) mask of the
+    runs where A is singular."""
+    inv, singular = _inv(A)
+    return np.einsum("bij,bj->bi", inv, b), singular
+
+
+def _largest_eigenvalue_below(C, bound):
+    """Whether every eigenvalue of the symmetric C (B, 3, 3) is < bound (B,):
+    bound I - C positive definite, by its leading principal minors (Sylvester)."""
+    M = bound[:, None, None] * _EYE3 - C
+    m1 = M[:, 0, 0]
+    m2 = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+    det = (M[:, 0, 0] * (M[:, 1, 1] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 1])
+           - M[:, 0, 1] * (M[:, 1, 0] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 0])
+           + M[:, 0, 2] * (M[:, 1, 0] * M[:, 2, 1] - M[:, 1, 1] * M[:, 2, 0]))
+    return (m1 > 0.0) & (m2 > 0.0) & (det > 0.0)
 
 
 def _T(A):
@@ -686,11 +703,10 @@ class _Batch:
         _MIN_UPDATES updates, windowed NIS under _NIS_GATE. Also returns J_tip."""
         J_tip = jacobian_b(q_est, 1.0, self.d)
         tip_cov = J_tip @ P @ _T(J_tip)
-        lam_max = np.linalg.eigvalsh(tip_cov)[:, -1]
-        tip_sigma = np.sqrt(np.maximum(lam_max, 0.0))
+        tip_ok = _largest_eigenvalue_below(tip_cov, self.sigma_gate * self.sigma_gate)
         wnis = self.ekf.windowed_nis()
         with np.errstate(invalid="ignore"):
-            ok = (tip_sigma < self.sigma_gate) & (self.ekf.updates >= _MIN_UPDATES) & (wnis < _NIS_GATE)
+            ok = tip_ok & (self.sigma_gate > 0.0) & (self.ekf.updates >= _MIN_UPDATES) & (wnis < _NIS_GATE)
         return ok, J_tip
 
     def _plan_paper(self, q, target, centres, J_tip):
