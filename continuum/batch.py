@@ -1,11 +1,13 @@
 """The batched engine: many runs of the closed loop of Fig. 4 advanced in lockstep as arrays.
 
 :func:`run_batch` takes scenarios of one *shape* (same planner, number of
-obstacles, number of PSPs, dt and number of steps; see :func:`shape_key`) and
-returns, for each, the metrics :func:`continuum.metrics.summarize` gives for
+obstacles, number of PSPs and dt; see :func:`shape_key`) and returns, for
+each, the metrics :func:`continuum.metrics.summarize` gives for
 ``Simulation(scenario)`` run for the scenario's duration. Everything else may
-differ between the runs (seed, gains, covariances, sensor noise, dropout,
-limits, targets, obstacle paths).
+differ between the runs (seed, duration, gains, covariances, sensor noise,
+dropout, limits, targets, obstacle paths); a run shorter than the batch's
+longest stops counting at its own last tick (the batch keeps stepping it, so
+batch runs of similar lengths together).
 
 Each run follows :class:`continuum.simulation.Simulation` tick by tick, with a
 batch axis B in front of every array:
@@ -45,7 +47,7 @@ from .simulation import (
     _OBSTACLE_VELOCITY_SMOOTHING,
 )
 
-__all__ = ["run_batch", "shape_key", "BatchMetrics", "BATCH_PLANNERS", "NIS_WINDOW", "IEKF_TOL"]
+__all__ = ["run_batch", "shape_key", "steps_of", "BatchMetrics", "BATCH_PLANNERS", "NIS_WINDOW", "IEKF_TOL"]
 
 #: Planners the batched engine runs.
 BATCH_PLANNERS = ("none", "paper", "safe")
@@ -64,10 +66,14 @@ _SAFE_SCREEN_XI = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
 
 
 def shape_key(scenario: Scenario):
-    """What runs must share to advance in one batch: (planner, obstacles,
-    PSPs, dt, steps)."""
-    steps = int(round(scenario.duration / scenario.dt))
-    return (scenario.planner, len(scenario.obstacles), len(scenario.field.psp), float(scenario.dt), steps)
+    """What runs must share to advance in one batch: (planner, number of
+    obstacles, number of PSPs, dt)."""
+    return (scenario.planner, len(scenario.obstacles), len(scenario.field.psp), float(scenario.dt))
+
+
+def steps_of(scenario: Scenario) -> int:
+    """Ticks of a run: duration / dt, rounded (as Simulation.run counts them)."""
+    return int(round(scenario.duration / scenario.dt))
 
 
 # --------------------------------------------------------------------------
@@ -405,10 +411,12 @@ class BatchMetrics:
     keep sums restarted at every tick outside it.
     """
 
-    def __init__(self, B: int, steps: int, dt: float, has_target, moving_target, n_obstacles: int):
+    def __init__(self, B: int, steps, dt: float, has_target, moving_target, n_obstacles: int):
         z = lambda: np.zeros(B)  # noqa: E731
         zi = lambda: np.zeros(B, dtype=int)  # noqa: E731
-        self.B, self.steps, self.dt, self.k = B, steps, dt, 0
+        self.B, self.dt, self.k = B, dt, 0
+        self.steps = np.asarray(steps, dtype=int)
+        """Each run's length in ticks, (B,)."""
         self.has_target = np.asarray(has_target, dtype=bool)
         self.moving = np.asarray(moving_target, dtype=bool)
         self.n_obstacles = n_obstacles
@@ -464,65 +472,61 @@ class BatchMetrics:
         self.tip_err_last = tip_err
         sq = tip_err * tip_err
         self.track_sq = self.track_sq + sq
-        if k >= self.steps // 2:
-            self.track_sq_late = self.track_sq_late + sq
+        self.track_sq_late = np.where(k >= self.steps // 2, self.track_sq_late + sq, self.track_sq_late)
         newly = (self.reached < 0) & (tip_err <= TARGET_REACHED_M)
         self.reached = np.where(newly, k, self.reached)
         self.max_dev = np.where(self.reached >= 0, np.maximum(self.max_dev, tip_err), self.max_dev)
         self.k += 1
 
-    def summaries(self, scenarios: Sequence[Scenario], wall_s: float) -> List[dict]:
-        """One dict per run with the keys and definitions of continuum.metrics.summarize."""
+    def summary(self, b: int, sc: Scenario, per_run_wall: float = 0.0) -> dict:
+        """Run b's metrics so far (call it after its last tick), with the keys
+        and definitions of continuum.metrics.summarize."""
         n, dt = self.k, self.dt
-        out = []
-        per_run_wall = wall_s / max(self.B, 1)
-        for b, sc in enumerate(scenarios):
-            t_of = lambda i: float(i * dt)  # noqa: E731 - tick k is at t = k dt
-            i_tip = None if (n == 0 or self.last_tip_outside[b]) else int(self.tip_bad[b]) + 1
-            i_state = None if (n == 0 or self.last_state_outside[b]) else int(self.state_bad[b]) + 1
-            tip_final = tracking = tracking_late = reached_s = max_dev = None
-            if self.has_target[b] and n:
-                tip_final = float(self.tip_err_last[b])
-                if self.moving[b]:
-                    tracking = math.sqrt(self.track_sq[b] / n)
-                    late = n - n // 2
-                    tracking_late = math.sqrt(self.track_sq_late[b] / late) if late else None
-                elif self.reached[b] >= 0:
-                    reached_s = t_of(int(self.reached[b]))
-                    max_dev = float(self.max_dev[b])
-            has_clear = self.n_obstacles > 0 and n > 0
-            s = {
-                "scenario": sc.name,
-                "planner": sc.planner,
-                "seed": int(sc.seed),
-                "steps": n,
-                "dt": float(sc.dt),
-                "wall_s": float(per_run_wall),
-                "collisions": int(self.collisions[b]),
-                "min_clearance_m": float(self.min_clear[b]) if has_clear else None,
-                "tip_error_final_m": tip_final,
-                "tracking_rmse_m": tracking,
-                "tip_estimate_settle_s": None if i_tip is None else t_of(i_tip),
-                "state_estimate_settle_s": None if i_state is None else t_of(i_state),
-                "tip_estimate_rmse_m": None if i_tip is None else math.sqrt(self.tip_sq_since[b] / self.tip_n_since[b]),
-                "nees_mean": _mean(self.nees_sum[b], n),
-                "nis_mean": _mean(self.nis_sum[b], self.nis_n[b]),
-                "nonfinite_steps": int(self.nonfinite[b]),
-                "nees_mean_settled": None if i_state is None else _mean(self.nees_since[b], self.nees_n_since[b]),
-                "nis_mean_settled": None if i_state is None else _mean(self.nis_since[b], self.nis_n_since[b]),
-                "steps_per_s": (n / per_run_wall) if per_run_wall > 0 else None,
-                "first_collision_s": t_of(int(self.first_collision[b])) if self.first_collision[b] >= 0 else None,
-                "min_clearance_xi": float(self.min_clear_xi[b]) if has_clear else None,
-                "tracking_rmse_settled_m": tracking_late,
-                "target_reached_s": reached_s,
-                "max_tip_deviation_m": max_dev,
-                "saturated_steps": int(self.saturated[b]),
-                "hold_steps": int(self.hold[b]),
-                "unconverged_steps": int(self.unconverged[b]),
-                "dropout_steps": int(self.dropout[b]),
-            }
-            out.append({key: json_safe(v) if not isinstance(v, str) else v for key, v in s.items()})
-        return out
+        t_of = lambda i: float(i * dt)  # noqa: E731 - tick k is at t = k dt
+        i_tip = None if (n == 0 or self.last_tip_outside[b]) else int(self.tip_bad[b]) + 1
+        i_state = None if (n == 0 or self.last_state_outside[b]) else int(self.state_bad[b]) + 1
+        tip_final = tracking = tracking_late = reached_s = max_dev = None
+        if self.has_target[b] and n:
+            tip_final = float(self.tip_err_last[b])
+            if self.moving[b]:
+                tracking = math.sqrt(self.track_sq[b] / n)
+                late = n - n // 2
+                tracking_late = math.sqrt(self.track_sq_late[b] / late) if late else None
+            elif self.reached[b] >= 0:
+                reached_s = t_of(int(self.reached[b]))
+                max_dev = float(self.max_dev[b])
+        has_clear = self.n_obstacles > 0 and n > 0
+        s = {
+            "scenario": sc.name,
+            "planner": sc.planner,
+            "seed": int(sc.seed),
+            "steps": n,
+            "dt": float(sc.dt),
+            "wall_s": float(per_run_wall),
+            "collisions": int(self.collisions[b]),
+            "min_clearance_m": float(self.min_clear[b]) if has_clear else None,
+            "tip_error_final_m": tip_final,
+            "tracking_rmse_m": tracking,
+            "tip_estimate_settle_s": None if i_tip is None else t_of(i_tip),
+            "state_estimate_settle_s": None if i_state is None else t_of(i_state),
+            "tip_estimate_rmse_m": None if i_tip is None else math.sqrt(self.tip_sq_since[b] / self.tip_n_since[b]),
+            "nees_mean": _mean(self.nees_sum[b], n),
+            "nis_mean": _mean(self.nis_sum[b], self.nis_n[b]),
+            "nonfinite_steps": int(self.nonfinite[b]),
+            "nees_mean_settled": None if i_state is None else _mean(self.nees_since[b], self.nees_n_since[b]),
+            "nis_mean_settled": None if i_state is None else _mean(self.nis_since[b], self.nis_n_since[b]),
+            "steps_per_s": (n / per_run_wall) if per_run_wall > 0 else None,
+            "first_collision_s": t_of(int(self.first_collision[b])) if self.first_collision[b] >= 0 else None,
+            "min_clearance_xi": float(self.min_clear_xi[b]) if has_clear else None,
+            "tracking_rmse_settled_m": tracking_late,
+            "target_reached_s": reached_s,
+            "max_tip_deviation_m": max_dev,
+            "saturated_steps": int(self.saturated[b]),
+            "hold_steps": int(self.hold[b]),
+            "unconverged_steps": int(self.unconverged[b]),
+            "dropout_steps": int(self.dropout[b]),
+        }
+        return {key: json_safe(v) if not isinstance(v, str) else v for key, v in s.items()}
 
 
 def _mean(total, count):
@@ -614,8 +618,8 @@ def _check_batch(scenarios: Sequence[Scenario]):
         raise ValueError("run_batch needs at least one scenario")
     keys = {shape_key(sc) for sc in scenarios}
     if len(keys) != 1:
-        raise ValueError(f"run_batch: the scenarios must share planner, obstacle count, PSP count, dt and "
-                         f"steps; got {len(keys)} different shapes: {sorted(keys)}")
+        raise ValueError(f"run_batch: the scenarios must share planner, obstacle count, PSP count and dt; "
+                         f"got {len(keys)} different shapes: {sorted(keys)}")
     planner = scenarios[0].planner
     if planner not in BATCH_PLANNERS:
         raise ValueError(f"run_batch: planner must be one of {', '.join(BATCH_PLANNERS)}; got {planner!r}")
@@ -624,9 +628,12 @@ def _check_batch(scenarios: Sequence[Scenario]):
 
 class _Batch:
     """The state of B runs of one shape; :meth:`step` is Simulation.step for all of them."""
+    # Runs past their last tick (k >= steps) keep being stepped (cheaper than
+    # compacting the arrays) but are no longer counted nor planned per run.
 
     def __init__(self, scenarios: Sequence[Scenario]):
-        self.planner, M, _, dt, self.steps = _check_batch(scenarios)
+        self.planner, M, _, dt = _check_batch(scenarios)
+        self.steps = np.array([steps_of(sc) for sc in scenarios], dtype=int)
         self.scenarios = list(scenarios)
         B = len(scenarios)
         self.B, self.M, self.dt = B, M, dt
@@ -778,7 +785,7 @@ class _Batch:
                           < np.maximum(reach, self.rho0[:, None]), axis=1)
         fast = converged & ~near & in_box
         u[fast] = u_nom[fast]
-        for b in np.flatnonzero(converged & ~fast).tolist():
+        for b in np.flatnonzero(converged & ~fast & (self.k < self.steps)).tolist():
             sc = scs[b]
             obstacles = [ObstacleState(position=centres[b, m].copy(), velocity=self.obs_vel_est[b, m].copy(),
                                        radius=float(self.obs_radius[b, m])) for m in range(self.M)]
@@ -863,15 +870,26 @@ class _Batch:
 def run_batch(scenarios: Sequence[Scenario], progress=None) -> List[dict]:
     """Run every scenario for its duration in one batch (they must share
     :func:`shape_key`); returns one metrics dict per run, in order, with the
-    keys and values of continuum.metrics.summarize (``wall_s`` is this run's
-    share of the batch's stepping time). ``progress(ticks_done)`` is called
-    after each tick if given. Raises ValueError for scenarios that cannot share
-    a batch."""
+    keys and values of continuum.metrics.summarize (``wall_s`` is the run's
+    share of the batch's stepping time, in proportion to its ticks).
+    ``progress(ticks_done)`` is called after each tick if given. Raises
+    ValueError for scenarios that cannot share a batch."""
     batch = _Batch(scenarios)
+    results: List[dict] = [None] * batch.B  # type: ignore[list-item]
+    ends = {}
+    for b, n in enumerate(batch.steps.tolist()):
+        ends.setdefault(n, []).append(b)
     start = time.perf_counter()
-    for _ in range(batch.steps):
+    for _ in range(int(batch.steps.max())):
         batch.step()
+        for b in ends.get(batch.k, ()):
+            results[b] = batch.metrics.summary(b, batch.scenarios[b])
         if progress is not None:
             progress(batch.k)
     wall = time.perf_counter() - start
-    return batch.metrics.summaries(batch.scenarios, wall)
+    total = max(int(batch.steps.sum()), 1)
+    for b, res in enumerate(results):
+        share = wall * int(batch.steps[b]) / total
+        res["wall_s"] = float(share)
+        res["steps_per_s"] = json_safe(res["steps"] / share) if share > 0 else None
+    return results

@@ -116,11 +116,24 @@ def test_safe_several_obstacles_equal_simulation():
     check_batch(several_obstacles("safe", 6.0), seeds=(0, 1))
 
 
+def test_runs_of_different_lengths_share_a_batch():
+    """A shorter run stops counting at its own last tick."""
+    base = variant("circle", "paper", 3.0)
+    runs = [dataclasses.replace(base, seed=1, duration=1.5), dataclasses.replace(base, seed=2),
+            dataclasses.replace(base, seed=3, duration=2.0)]
+    got = run_batch(runs)
+    assert [g["steps"] for g in got] == [60, 120, 80]
+    for g, sc in zip(got, runs):
+        assert_same_metrics(g, reference(sc))
+
+
 def test_shapes_must_agree():
     a = variant("obstacle-tip", "paper", 2.0)
-    b = dataclasses.replace(a, duration=3.0)
+    b = dataclasses.replace(a, dt=0.02)
     assert shape_key(a) != shape_key(b)
-    with pytest.raises(ValueError, match="must share planner, obstacle count"):
+    with pytest.raises(ValueError, match="must share planner, obstacle count, PSP count and dt"):
         run_batch([a, b])
+    with pytest.raises(ValueError, match="must share"):
+        run_batch([a, dataclasses.replace(a, obstacles=())])
     with pytest.raises(ValueError, match="at least one scenario"):
         run_batch([])
