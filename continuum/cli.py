@@ -5,12 +5,17 @@
     continuum-sim list
     continuum-sim run SCENARIO [--seed N] [--planner safe|paper|none] [--paper]
                       [--duration S] [--out DIR] [--json]
+    continuum-sim sweep SCENARIO [--grid KEY=SPEC]... [--seeds N | --seeds A:B] [--crossings N]
+                        [--crossing-seed S] [--planner safe|paper|none]... [--workers N]
+                        [--backend local|dask] [--scheduler ADDRESS] [--resume] --out DIR [--json]
 
 SCENARIO is a built-in name (``continuum-sim list``) or a TOML file. ``--paper``
 applies :func:`continuum.scenarios.paper_preset` (planner ``paper`` and
 Table I's values); an explicit ``--planner`` is applied after it. ``--out DIR``
 writes ``timeseries.csv``, ``timeseries.npz``, the PNG figures and
 ``summary.json``; ``--json`` prints the summary as one JSON object on stdout.
+``sweep`` runs a parameter study on the batched engine (see
+:mod:`continuum.sweep`).
 
 Exit status: 0 on success, 2 for any mistake in the command line or the
 scenario (one line on stderr: ``continuum-sim: error: <file>: <key>: <problem>``),
@@ -92,7 +97,61 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=_duration, metavar="S", help="override the duration, s")
     run.add_argument("--out", metavar="DIR", help="write timeseries.csv/.npz, figures and summary.json here")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    _add_sweep_parser(sub)
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}")
+    return value
+
+
+def _add_sweep_parser(sub) -> None:
+    sw = sub.add_parser("sweep", help="a parameter study: many runs on the batched engine")
+    sw.add_argument("scenario", metavar="SCENARIO", help="a built-in name or a TOML file")
+    sw.add_argument("--grid", action="append", default=[], metavar="KEY=SPEC",
+                    help="a dotted scenario key and a list a,b,c, a range lo:hi:n or lo:hi:n:log (repeat for a product)")
+    sw.add_argument("--seeds", metavar="N|A:B", help="seeds 0..N-1 or A..B-1 (default: the scenario's seed)")
+    sw.add_argument("--crossings", type=_positive_int, metavar="N", help="replace the obstacles by N feasible random crossings")
+    sw.add_argument("--crossing-seed", type=_seed, default=0, metavar="S", help="seed of the crossings (default 0)")
+    sw.add_argument("--planner", action="append", choices=PLANNERS, help="planner (repeat to compare; default: the scenario's)")
+    sw.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="processes (or Dask workers) to use")
+    sw.add_argument("--backend", choices=("local", "dask"), default="local", help="where the chunks run")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler (default: a LocalCluster for the sweep)")
+    sw.add_argument("--chunk", type=_positive_int, metavar="N", help="runs per batch (default: automatic, at most 512)")
+    sw.add_argument("--resume", action="store_true", help="continue the interrupted sweep in --out")
+    sw.add_argument("--out", required=True, metavar="DIR", help="write runs.csv, summary.csv/.json and pictures here")
+    sw.add_argument("--json", action="store_true", help="print one JSON object on stdout at the end")
+
+
+def _cmd_sweep(args, out, err) -> int:
+    from . import sweep
+
+    try:
+        axes = [sweep.parse_grid(text) for text in args.grid]
+        seeds = None if args.seeds is None else sweep.parse_seeds(args.seeds)
+        base = scenarios.load_scenario(args.scenario)
+        result = sweep.run_sweep(args.scenario, base, axes, args.planner or [], args.out, seeds=seeds,
+                                 n_crossings=args.crossings, crossing_seed=args.crossing_seed, workers=args.workers,
+                                 backend=args.backend, scheduler=args.scheduler, resume=args.resume,
+                                 chunk_size=args.chunk, err=err)
+    except sweep.SweepError as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        out.write(json.dumps(result, allow_nan=False) + "\n")
+    else:
+        out.write(f"{result['runs']} runs, {result['robot_steps']:,} robot-steps in {result['wall_s']:.1f} s "
+                  f"({result['robot_steps_per_s'] or 0:,.0f} robot-steps/s); wrote {result['out']}/\n")
+        for planner, info in result["planners"].items():
+            rate = info["collision_rate"]
+            out.write(f"  {planner}: {info['runs']} runs, collision rate "
+                      f"{'-' if rate is None else f'{rate:.3f}'}\n")
+    return 0
 
 
 # --------------------------------------------------------------------------
@@ -257,6 +316,8 @@ def main(argv: Optional[Sequence[str]] = None, stdout=None, stderr=None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "list":
             return _cmd_list(out)
+        if args.command == "sweep":
+            return _cmd_sweep(args, out, err)
         return _cmd_run(args, out, err)
     except UsageError as exc:
         return fail(str(exc))

@@ -1,0 +1,782 @@
+"""Parameter studies: ``continuum-sim sweep`` (grid specs, runs, chunks, backends, output files, pictures).
+
+A sweep is the product of
+
+- grid axes ``KEY=SPEC`` (:func:`parse_grid`): KEY a dotted scenario key as in
+  a scenario file (``field.eta``, ``estimator.R``, ``sensor.dropout``,
+  ``robot.speed_max``, ``duration``, ...), SPEC a list ``a,b,c``, a linear
+  range ``lo:hi:n`` or a log range ``lo:hi:n:log``;
+- planners;
+- crossings (``--crossings N``: the scenario's obstacles, target and duration
+  replaced by N random crossings of :mod:`continuum.crossings`, feasible ones
+  only, the same N for every grid point), or none;
+- seeds (``--seeds N`` = 0..N-1, ``A:B`` = A..B-1; by default the scenario's
+  seed, or with crossings each crossing's own seed).
+
+Each grid point is applied to the scenario by writing the value into the
+scenario's TOML form and parsing it again (:func:`apply_grid_point`), so a
+value is checked exactly as in a scenario file. Runs are numbered in the order
+grid point, planner, crossing, seed. They are grouped into chunks of runs that
+can share a batch (:func:`continuum.batch.shape_key`, similar lengths
+together) and each chunk runs on the batched engine (:func:`run_chunk`), in
+this process, in a pool of processes (``local``), or on a Dask cluster
+(``dask``).
+
+Output directory:
+
+- ``sweep.json``: what the sweep is (to check a ``--resume``);
+- ``runs.csv``: one row per finished run, appended as chunks finish: ``run``,
+  the grid values (columns named by their key), ``planner``, ``seed``,
+  ``crossing``, then every key of ``continuum-sim run --json``;
+- ``summary.csv`` / ``summary.json``: per grid point and planner
+  (:func:`summarize_group`);
+- pictures: a 2-D grid gives per planner a heat map of the collision rate and
+  one of the worst clearance; a 1-D grid a line plot of each with all planners.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import signal
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import scenarios as scenario_files
+from .batch import run_batch, shape_key, steps_of
+from .params import PLANNERS, Scenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+__all__ = [
+    "SweepError",
+    "GridAxis",
+    "Run",
+    "parse_grid",
+    "parse_seeds",
+    "apply_grid_point",
+    "plan_runs",
+    "make_chunks",
+    "run_chunk",
+    "summarize_group",
+    "run_sweep",
+    "SUMMARY_KEYS",
+    "BACKENDS",
+]
+
+BACKENDS = ("local", "dask")
+#: Grid keys that have their own option.
+_RESERVED_KEYS = {"seed": "--seeds", "planner": "--planner", "name": None, "description": None}
+#: Keys of the run metrics whose values are whole numbers.
+_INT_KEYS = {"run", "seed", "crossing", "steps", "collisions", "nonfinite_steps", "saturated_steps", "hold_steps",
+             "unconverged_steps", "dropout_steps"}
+_STR_KEYS = {"scenario", "planner"}
+#: Largest chunk of runs one batch advances.
+MAX_CHUNK = 512
+#: Seconds between progress lines when stderr is not a terminal.
+PROGRESS_EVERY_S = 5.0
+PROGRESS_TTY_EVERY_S = 0.2
+
+
+class SweepError(ValueError):
+    """A mistake in a sweep's options (exit status 2, one line)."""
+
+
+# --------------------------------------------------------------------------
+# grid specs
+
+
+@dataclass(frozen=True)
+class GridAxis:
+    """One ``--grid KEY=SPEC``: the dotted key and its values, in order."""
+
+    key: str
+    values: Tuple
+    log: bool = False
+    """The values were given as a log range (pictures use a log axis)."""
+
+
+def _number(text: str, what: str):
+    token = text.strip()
+    if token.lower() in ("true", "false"):
+        return token.lower() == "true"
+    try:
+        return int(token)
+    except ValueError:
+        pass
+    try:
+        value = float(token)
+    except ValueError:
+        raise SweepError(f"{what}: {token!r} is not a number") from None
+    if not math.isfinite(value):
+        raise SweepError(f"{what}: {token!r} is not a finite number")
+    return value
+
+
+def parse_grid(text: str) -> GridAxis:
+    """``KEY=SPEC`` -> GridAxis. SPEC: ``a,b,c`` (a list), ``lo:hi:n`` (n values
+    from lo to hi, linearly) or ``lo:hi:n:log`` (geometrically; lo, hi > 0).
+    Raises SweepError naming the option and what is wrong."""
+    if "=" not in text:
+        raise SweepError(f"--grid {text!r}: expected KEY=SPEC (e.g. field.eta=1e-9:1e-7:5:log)")
+    key, spec = (part.strip() for part in text.split("=", 1))
+    what = f"--grid {key}"
+    if not key or any(not part for part in key.split(".")):
+        raise SweepError(f"--grid {text!r}: the key must be a dotted scenario key such as field.eta")
+    if key in _RESERVED_KEYS:
+        option = _RESERVED_KEYS[key]
+        raise SweepError(f"{what}: cannot be swept" + (f"; use {option}" if option else ""))
+    if not spec:
+        raise SweepError(f"{what}: empty SPEC (a list a,b,c, a range lo:hi:n or lo:hi:n:log)")
+    if ":" in spec:
+        parts = spec.split(":")
+        log = len(parts) == 4 and parts[3].strip().lower() == "log"
+        if len(parts) not in (3, 4) or (len(parts) == 4 and not log):
+            raise SweepError(f"{what}: a range is lo:hi:n or lo:hi:n:log; got {spec!r}")
+        lo, hi = (float(_number(p, what)) for p in parts[:2])
+        n = _number(parts[2], what)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise SweepError(f"{what}: the number of values n must be a whole number >= 1; got {parts[2].strip()!r}")
+        if log:
+            if not (lo > 0.0 and hi > 0.0):
+                raise SweepError(f"{what}: a log range needs lo > 0 and hi > 0; got {lo!r}:{hi!r}")
+            values = np.geomspace(lo, hi, n) if n > 1 else np.array([lo])
+        else:
+            values = np.linspace(lo, hi, n) if n > 1 else np.array([lo])
+        values = tuple(float(v) for v in values)
+    else:
+        items = spec.split(",")
+        if any(not item.strip() for item in items):
+            raise SweepError(f"{what}: empty value in the list {spec!r}")
+        values = tuple(_number(item, what) for item in items)
+        log = False
+    if len(set(values)) != len(values):
+        raise SweepError(f"{what}: values repeat in {spec!r}")
+    return GridAxis(key=key, values=values, log=log)
+
+
+def parse_seeds(text: str) -> Tuple[int, ...]:
+    """``N`` -> seeds 0..N-1 (N >= 1); ``A:B`` -> A..B-1 (0 <= A < B)."""
+    def whole(token):
+        try:
+            value = int(token.strip())
+        except ValueError:
+            raise SweepError(f"--seeds: {token.strip()!r} is not a whole number (N or A:B)") from None
+        return value
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) != 2:
+            raise SweepError(f"--seeds: expected N or A:B; got {text!r}")
+        a, b = whole(parts[0]), whole(parts[1])
+        if a < 0 or b <= a:
+            raise SweepError(f"--seeds {text}: need 0 <= A < B")
+        return tuple(range(a, b))
+    n = whole(text)
+    if n < 1:
+        raise SweepError(f"--seeds: N must be >= 1; got {n}")
+    return tuple(range(n))
+
+
+def format_value(value) -> str:
+    """A grid value as written in runs.csv (exact: repr of a float)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    return repr(float(value))
+
+
+# --------------------------------------------------------------------------
+# the runs
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep."""
+
+    run: int
+    """Its number in the sweep (0, 1, ...)."""
+    point: Tuple
+    """Its grid values, one per axis."""
+    planner: str
+    seed: int
+    crossing: Optional[int]
+    scenario: Scenario
+
+
+def _scenario_mapping(scenario: Scenario) -> dict:
+    return tomllib.loads(scenario_files.dump_scenario(scenario))
+
+
+def apply_grid_point(base: Scenario, source: str, assignments: Sequence[Tuple[str, object]]) -> Scenario:
+    """The scenario with each (dotted key, value) set, validated as a scenario
+    file's keys are (raises :class:`continuum.scenarios.ScenarioError` naming
+    the key)."""
+    mapping = _scenario_mapping(base)
+    for key, value in assignments:
+        parts = key.split(".")
+        table = mapping
+        for part in parts[:-1]:
+            nxt = table.get(part)
+            if nxt is None:
+                nxt = table[part] = {}
+            elif not isinstance(nxt, dict):
+                raise scenario_files.ScenarioError(source, key, f"{part!r} is not a table; cannot set {key}")
+            table = nxt
+        old = table.get(parts[-1])
+        if isinstance(old, int) and not isinstance(old, bool) and isinstance(value, float) and value.is_integer():
+            value = int(value)  # an integer key swept by a range
+        table[parts[-1]] = value
+    return scenario_files.parse_scenario(mapping, source, default_name=base.name)
+
+
+def _crossing_run(point_scenario: Scenario, crossing: Scenario, seed: Optional[int], planner: str) -> Scenario:
+    """A grid point's scenario on a crossing: its obstacles, target, duration and
+    name (and seed, unless one is given) from the crossing."""
+    return dataclasses.replace(point_scenario, name=crossing.name, description=crossing.description,
+                               obstacles=crossing.obstacles, target=crossing.target, duration=crossing.duration,
+                               seed=crossing.seed if seed is None else seed, planner=planner)
+
+
+def plan_runs(base: Scenario, source: str, axes: Sequence[GridAxis], planners: Sequence[str],
+              seeds: Optional[Sequence[int]] = None, crossings: Optional[Sequence[Scenario]] = None) -> List[Run]:
+    """Every run of the sweep, each scenario validated (ScenarioError for the
+    first grid point that is not a valid scenario)."""
+    for p in planners:
+        if p not in PLANNERS:
+            raise SweepError(f"--planner: must be one of {', '.join(PLANNERS)}; got {p!r}")
+    keys = [a.key for a in axes]
+    if len(set(keys)) != len(keys):
+        raise SweepError(f"--grid: a key is given twice ({', '.join(keys)})")
+    runs: List[Run] = []
+    for point in itertools.product(*[a.values for a in axes]):
+        point_sc = apply_grid_point(base, source, list(zip(keys, point)))
+        for planner in planners:
+            if crossings:
+                for ci, cr in enumerate(crossings):
+                    for seed in (seeds if seeds else (None,)):
+                        sc = _crossing_run(point_sc, cr, seed, planner)
+                        runs.append(Run(len(runs), tuple(point), planner, int(sc.seed), ci, sc))
+            else:
+                for seed in (seeds if seeds else (base.seed,)):
+                    sc = dataclasses.replace(point_sc, planner=planner, seed=int(seed))
+                    runs.append(Run(len(runs), tuple(point), planner, int(seed), None, sc))
+    return runs
+
+
+def make_chunks(runs: Sequence[Run], chunk_size: int) -> List[List[Tuple[int, Scenario]]]:
+    """Runs grouped by batch shape, sorted by length inside a group, cut into
+    chunks of at most ``chunk_size``: lists of (run number, scenario)."""
+    groups: Dict[tuple, List[Run]] = {}
+    for r in runs:
+        groups.setdefault(shape_key(r.scenario), []).append(r)
+    chunks = []
+    for key in sorted(groups, key=str):
+        members = sorted(groups[key], key=lambda r: (steps_of(r.scenario), r.run))
+        for i in range(0, len(members), chunk_size):
+            chunks.append([(r.run, r.scenario) for r in members[i:i + chunk_size]])
+    return chunks
+
+
+def run_chunk(chunk: Sequence[Tuple[int, Scenario]]):
+    """Run one chunk on the batched engine: ([(run number, metrics)], stepping
+    wall time s, robot-steps). A top-level function, so worker processes and
+    Dask can call it."""
+    start = time.perf_counter()
+    results = run_batch([sc for _, sc in chunk])
+    wall = time.perf_counter() - start
+    return [(rid, res) for (rid, _), res in zip(chunk, results)], wall, sum(res["steps"] for res in results)
+
+
+def _ignore_sigint():  # pragma: no cover - runs in the pool's workers
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _local_results(chunks, workers: int):
+    """Chunk results as they finish: in this process, or in a pool of processes."""
+    if workers <= 1 or len(chunks) <= 1:
+        for chunk in chunks:
+            yield run_chunk(chunk)
+        return
+    import multiprocessing
+
+    pool = multiprocessing.get_context("fork").Pool(min(workers, len(chunks)), initializer=_ignore_sigint)
+    try:
+        for result in pool.imap_unordered(run_chunk, chunks):
+            yield result
+        pool.close()
+    finally:
+        pool.terminate()
+        pool.join()
+
+
+def _dask_results(chunks, workers: int, scheduler: Optional[str], err, processes: bool = True):
+    """Chunk results as they finish on a Dask cluster: the scheduler at
+    ``scheduler``, or a LocalCluster of ``workers`` workers on 127.0.0.1."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise SweepError("--backend dask needs Dask: pip install '.[cluster]'") from None
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+    else:
+        cluster = LocalCluster(n_workers=max(workers, 1), threads_per_worker=1, processes=processes,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0")
+        client = Client(cluster)
+    futures = []
+    try:
+        link = getattr(client, "dashboard_link", None)
+        if link:
+            err.write(f"continuum-sim: sweep: Dask dashboard at {link}\n")
+            err.flush()
+        futures = client.map(run_chunk, chunks, pure=False)
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        if futures:
+            client.cancel(futures)
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# --------------------------------------------------------------------------
+# runs.csv
+
+
+def run_columns(axes: Sequence[GridAxis], metric_keys: Sequence[str]) -> List[str]:
+    """runs.csv's header: run, the grid keys, planner, seed, crossing, the metrics."""
+    fixed = ["run"] + [a.key for a in axes] + ["planner", "seed", "crossing"]
+    return fixed + [k for k in metric_keys if k not in fixed]
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _row_text(columns, row: dict) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_cell(row.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def _parse_cell(key: str, text: str):
+    if text == "":
+        return None
+    if key in _STR_KEYS:
+        return text
+    if key in _INT_KEYS:
+        return int(text)
+    if text in ("true", "false"):
+        return text == "true"
+    return float(text)
+
+
+def read_runs(path: Path, columns: Sequence[str], grid_keys: Sequence[str], n_runs: int) -> List[dict]:
+    """The complete rows of a runs.csv (a last line cut by an interruption and
+    rows that do not parse are dropped). Grid values stay as written."""
+    rows = []
+    seen = set()
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    if not lines or lines[0].rstrip("\n") != ",".join(columns):
+        raise SweepError(f"--resume: {path} does not have the columns of this sweep")
+    for line in lines[1:]:
+        if not line.endswith("\n"):
+            break  # cut by an interruption
+        try:
+            cells = next(csv.reader([line]))
+            if len(cells) != len(columns):
+                continue
+            row = {c: (v if c in grid_keys else _parse_cell(c, v)) for c, v in zip(columns, cells)}
+        except (ValueError, StopIteration, csv.Error):
+            continue
+        rid = row["run"]
+        if not (0 <= rid < n_runs) or rid in seen:
+            continue
+        seen.add(rid)
+        rows.append(row)
+    return rows
+
+
+def _write_runs(path: Path, columns, rows) -> None:
+    path.write_text(",".join(columns) + "\n" + "".join(_row_text(columns, r) for r in rows))
+
+
+# --------------------------------------------------------------------------
+# summaries
+
+#: Keys of a summary row (after the grid keys and the planner).
+SUMMARY_KEYS = ("runs", "colliding_runs", "collision_rate", "worst_clearance_m", "median_clearance_m",
+                "median_max_tip_deviation_m", "worst_max_tip_deviation_m", "median_tip_estimate_settle_s",
+                "median_state_estimate_settle_s", "unsettled_runs", "mean_nees", "mean_nis", "nonfinite_steps")
+
+
+def _values(rows, key):
+    return [r[key] for r in rows if r.get(key) is not None]
+
+
+def summarize_group(rows: Sequence[dict]) -> dict:
+    """One grid point and planner: runs; collision rate (the fraction of runs
+    with a collision); worst (smallest) and median of the runs' smallest
+    clearance; median and worst of the largest tip deviation after reaching
+    the target; median tip and state estimate settle times (over the runs
+    that settle) and the runs whose state estimate does not settle; mean of
+    the runs' mean NEES and mean NIS; non-finite steps in all."""
+    n = len(rows)
+    colliding = sum(1 for r in rows if (r.get("collisions") or 0) > 0)
+    clear = _values(rows, "min_clearance_m")
+    dev = _values(rows, "max_tip_deviation_m")
+    tip_settle = _values(rows, "tip_estimate_settle_s")
+    state_settle = _values(rows, "state_estimate_settle_s")
+    nees = _values(rows, "nees_mean")
+    nis = _values(rows, "nis_mean")
+    med = lambda v: float(statistics.median(v)) if v else None  # noqa: E731
+    return {
+        "runs": n,
+        "colliding_runs": colliding,
+        "collision_rate": colliding / n if n else None,
+        "worst_clearance_m": min(clear) if clear else None,
+        "median_clearance_m": med(clear),
+        "median_max_tip_deviation_m": med(dev),
+        "worst_max_tip_deviation_m": max(dev) if dev else None,
+        "median_tip_estimate_settle_s": med(tip_settle),
+        "median_state_estimate_settle_s": med(state_settle),
+        "unsettled_runs": n - len(state_settle),
+        "mean_nees": float(np.mean(nees)) if nees else None,
+        "mean_nis": float(np.mean(nis)) if nis else None,
+        "nonfinite_steps": int(sum(_values(rows, "nonfinite_steps"))),
+    }
+
+
+def summary_rows(rows: Sequence[dict], axes: Sequence[GridAxis], planners: Sequence[str]) -> List[dict]:
+    """Per grid point (in grid order) and planner, :func:`summarize_group` of its rows."""
+    keys = [a.key for a in axes]
+    groups: Dict[tuple, List[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys) + (r["planner"],), []).append(r)
+    out = []
+    for point in itertools.product(*[a.values for a in axes]):
+        texts = tuple(format_value(v) for v in point)
+        for planner in planners:
+            members = groups.get(texts + (planner,), [])
+            if not members:
+                continue
+            row = {k: v for k, v in zip(keys, point)}
+            row["planner"] = planner
+            row.update(summarize_group(members))
+            out.append(row)
+    return out
+
+
+def _write_summaries(out_dir: Path, summary: List[dict], axes) -> None:
+    columns = [a.key for a in axes] + ["planner"] + list(SUMMARY_KEYS)
+    (out_dir / "summary.csv").write_text(",".join(columns) + "\n" + "".join(_row_text(columns, r) for r in summary))
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+
+
+# --------------------------------------------------------------------------
+# pictures
+
+
+def _label(value) -> str:
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def write_pictures(out_dir: Path, summary: List[dict], axes: Sequence[GridAxis], planners: Sequence[str]) -> List[Path]:
+    """Heat maps (2-D grid: collision rate and worst clearance per planner) or
+    line plots (1-D grid: all planners); nothing for other grids. Returns the files."""
+    if len(axes) not in (1, 2) or not summary:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    quantities = (("collision_rate", "collision rate", 1.0), ("worst_clearance_m", "worst clearance (mm)", 1e3))
+    files = []
+    if len(axes) == 1:
+        ax0 = axes[0]
+        for key, label, scale in quantities:
+            fig, ax = plt.subplots(figsize=(6, 4))
+            for planner in planners:
+                pts = [(r[ax0.key], r[key]) for r in summary if r["planner"] == planner and r[key] is not None]
+                if pts and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x, _ in pts):
+                    ax.plot([x for x, _ in pts], [y * scale for _, y in pts], "o-", label=planner)
+                elif pts:
+                    ax.plot(range(len(pts)), [y * scale for _, y in pts], "o-", label=planner)
+            if ax0.log:
+                ax.set_xscale("log")
+            if key == "worst_clearance_m":
+                ax.axhline(0.0, color="k", lw=0.8)
+            ax.set_xlabel(ax0.key)
+            ax.set_ylabel(label)
+            ax.legend()
+            ax.grid(True, alpha=0.3)
+            fig.tight_layout()
+            path = out_dir / f"{key.replace('_m', '')}.png"
+            fig.savefig(path, dpi=100)
+            plt.close(fig)
+            files.append(path)
+        return files
+    ay, ax_ = axes
+    for planner in planners:
+        for key, label, scale in quantities:
+            grid = np.full((len(ay.values), len(ax_.values)), np.nan)
+            for r in summary:
+                if r["planner"] != planner or r[key] is None:
+                    continue
+                grid[ay.values.index(r[ay.key]), ax_.values.index(r[ax_.key])] = r[key] * scale
+            fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(ax_.values), 1.2 + 0.6 * len(ay.values)))
+            cmap = "Reds" if key == "collision_rate" else "RdYlGn"
+            kwargs = {"vmin": 0.0, "vmax": 1.0} if key == "collision_rate" else {}
+            im = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", **kwargs)
+            for i in range(grid.shape[0]):
+                for j in range(grid.shape[1]):
+                    if np.isfinite(grid[i, j]):
+                        ax.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=8)
+            ax.set_xticks(range(len(ax_.values)), [_label(v) for v in ax_.values], rotation=45)
+            ax.set_yticks(range(len(ay.values)), [_label(v) for v in ay.values])
+            ax.set_xlabel(ax_.key)
+            ax.set_ylabel(ay.key)
+            ax.set_title(f"{planner}: {label}")
+            fig.colorbar(im, ax=ax)
+            fig.tight_layout()
+            path = out_dir / f"{key.replace('_m', '')}_{planner}.png"
+            fig.savefig(path, dpi=100)
+            plt.close(fig)
+            files.append(path)
+    return files
+
+
+# --------------------------------------------------------------------------
+# progress
+
+
+class SweepProgress:
+    """A progress bar on stderr: runs done, robot-steps/s, ETA; in place on a
+    terminal, one line every few seconds otherwise."""
+
+    def __init__(self, total_runs: int, total_steps: int, stream=None, prog: str = "continuum-sim"):
+        self.total_runs, self.total_steps = max(total_runs, 1), max(total_steps, 1)
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.prog = prog
+        self.start = time.perf_counter()
+        self.last = self.start
+        self.runs = self.steps = 0
+        self.shown = False
+
+    def update(self, runs: int, steps: int, force: bool = False) -> None:
+        self.runs += runs
+        self.steps += steps
+        now = time.perf_counter()
+        if not force and now - self.last < (PROGRESS_TTY_EVERY_S if self.tty else PROGRESS_EVERY_S):
+            return
+        self.last = now
+        elapsed = max(now - self.start, 1e-9)
+        rate = self.steps / elapsed
+        frac = self.steps / self.total_steps
+        eta = (self.total_steps - self.steps) / rate if rate > 0 else math.inf
+        width = 24
+        bar = "#" * int(round(width * min(frac, 1.0)))
+        eta_text = "?" if not math.isfinite(eta) else time.strftime("%H:%M:%S", time.gmtime(eta))
+        text = (f"{self.prog}: sweep [{bar.ljust(width)}] {100 * frac:3.0f} %  {self.runs}/{self.total_runs} runs  "
+                f"{rate:,.0f} robot-steps/s  ETA {eta_text}")
+        self.stream.write(("\r" + text) if self.tty else (text + "\n"))
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# --------------------------------------------------------------------------
+# the sweep
+
+
+def _spec_record(source: str, base: Scenario, axes, planners, seeds, n_crossings, crossing_seed, n_runs) -> dict:
+    return {
+        "scenario": source,
+        "scenario_sha256": hashlib.sha256(scenario_files.dump_scenario(base).encode()).hexdigest(),
+        "grid": [{"key": a.key, "values": [format_value(v) for v in a.values], "log": a.log} for a in axes],
+        "planners": list(planners),
+        "seeds": None if seeds is None else list(seeds),
+        "crossings": n_crossings,
+        "crossing_seed": crossing_seed,
+        "runs": n_runs,
+    }
+
+
+def _auto_chunk(n_runs: int, workers: int) -> int:
+    """At least two chunks per worker, at most MAX_CHUNK runs, at least 32."""
+    return int(min(MAX_CHUNK, max(32, math.ceil(n_runs / max(2 * workers, 1)))))
+
+
+def run_sweep(source: str, base: Scenario, axes: Sequence[GridAxis], planners: Sequence[str], out_dir,
+              seeds: Optional[Sequence[int]] = None, n_crossings: Optional[int] = None, crossing_seed: int = 0,
+              workers: int = 1, backend: str = "local", scheduler: Optional[str] = None, resume: bool = False,
+              chunk_size: Optional[int] = None, err=None, dask_processes: bool = True) -> dict:
+    """Validate, plan and run a sweep into ``out_dir`` (module docstring);
+    returns the ``--json`` object. Raises SweepError or ScenarioError before
+    anything runs for a bad option or grid value; KeyboardInterrupt leaves
+    every finished run in runs.csv."""
+    err = sys.stderr if err is None else err
+    if backend not in BACKENDS:
+        raise SweepError(f"--backend: must be one of {', '.join(BACKENDS)}; got {backend!r}")
+    if scheduler and backend != "dask":
+        raise SweepError("--scheduler needs --backend dask")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise SweepError(f"--workers: must be a whole number >= 1; got {workers!r}")
+    if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
+        raise SweepError(f"--chunk: must be a whole number >= 1; got {chunk_size!r}")
+    if n_crossings is not None and (not isinstance(n_crossings, int) or n_crossings < 1):
+        raise SweepError(f"--crossings: must be a whole number >= 1; got {n_crossings!r}")
+    planners = list(dict.fromkeys(planners or [base.planner]))
+    plan_runs(base, source, axes, planners, None, None)  # every grid point checked before the crossings are drawn
+    crossing_list = None
+    if n_crossings:
+        from . import crossings
+
+        crossing_list = crossings.random_crossings(crossing_seed, n=n_crossings, feasible_only=True, robot=base.robot)
+    runs = plan_runs(base, source, axes, planners, seeds, crossing_list)
+    total_steps = sum(steps_of(r.scenario) for r in runs)
+
+    out = Path(out_dir)
+    runs_path = out / "runs.csv"
+    spec_path = out / "sweep.json"
+    spec = _spec_record(source, base, axes, planners, seeds, n_crossings, crossing_seed, len(runs))
+    metric_keys = _metric_keys()
+    columns = run_columns(axes, metric_keys)
+    grid_keys = [a.key for a in axes]
+    try:
+        if resume:
+            if not spec_path.is_file() or not runs_path.is_file():
+                raise SweepError(f"--resume: {out} holds no sweep to resume (no sweep.json and runs.csv)")
+            try:
+                old = json.loads(spec_path.read_text())
+            except (OSError, ValueError) as exc:
+                raise SweepError(f"--resume: cannot read {spec_path}: {exc}") from None
+            if old != spec:
+                diff = [k for k in spec if old.get(k) != spec[k]] if isinstance(old, dict) else ["all"]
+                raise SweepError(f"--resume: {out} holds a different sweep (differs in: {', '.join(diff)})")
+            done_rows = read_runs(runs_path, columns, grid_keys, len(runs))
+            _write_runs(runs_path, columns, done_rows)  # drop a line cut by an interruption
+        else:
+            if runs_path.exists() or spec_path.exists():
+                raise SweepError(f"--out: {out} already holds a sweep; give --resume to continue it or another --out")
+            out.mkdir(parents=True, exist_ok=True)
+            spec_path.write_text(json.dumps(spec, indent=2) + "\n")
+            runs_path.write_text(",".join(columns) + "\n")
+            done_rows = []
+    except OSError as exc:
+        raise SweepError(f"--out: cannot write into {str(out)!r}: {exc.strerror or exc}") from None
+
+    done = {r["run"] for r in done_rows}
+    todo = [r for r in runs if r.run not in done]
+    todo_steps = sum(steps_of(r.scenario) for r in todo)
+    err.write(f"continuum-sim: sweep: {len(runs)} runs ({_product_text(axes, planners, crossing_list, seeds)}), "
+              f"{total_steps:,} robot-steps"
+              + (f"; {len(done)} done, {len(todo)} to run ({todo_steps:,} robot-steps)" if resume else "") + "\n")
+    err.flush()
+
+    by_id = {r.run: r for r in runs}
+    chunks = make_chunks(todo, chunk_size or _auto_chunk(len(todo), workers))
+    progress = SweepProgress(len(todo), todo_steps, err)
+    new_rows: List[dict] = []
+    steps_run = 0
+    start = time.perf_counter()
+    if backend == "dask":
+        results = _dask_results(chunks, workers, scheduler, err, processes=dask_processes)
+    else:
+        results = _local_results(chunks, workers)
+    try:
+        with open(runs_path, "a", newline="") as fh:
+            for chunk_rows, _, chunk_steps in results:
+                rows = [_run_row(by_id[rid], res, axes) for rid, res in chunk_rows]
+                fh.write("".join(_row_text(columns, r) for r in rows))
+                fh.flush()
+                new_rows.extend(rows)
+                steps_run += chunk_steps
+                progress.update(len(rows), chunk_steps)
+    finally:
+        if hasattr(results, "close"):
+            results.close()
+        progress.close()
+    wall = time.perf_counter() - start
+
+    all_rows = read_runs(runs_path, columns, grid_keys, len(runs))
+    summary = summary_rows(all_rows, axes, planners)
+    _write_summaries(out, summary, axes)
+    write_pictures(out, summary, axes, planners)
+    per_planner = {}
+    for p in planners:
+        rows = [r for r in all_rows if r["planner"] == p]
+        colliding = sum(1 for r in rows if (r.get("collisions") or 0) > 0)
+        per_planner[p] = {"runs": len(rows), "collision_rate": colliding / len(rows) if rows else None}
+    return {
+        "runs": len(new_rows),
+        "robot_steps": steps_run,
+        "wall_s": wall,
+        "robot_steps_per_s": steps_run / wall if wall > 0 else None,
+        "out": str(out),
+        "planners": per_planner,
+        "resumed_runs": len(done),
+        "total_runs": len(runs),
+    }
+
+
+def _metric_keys() -> List[str]:
+    """The keys of ``continuum-sim run --json``, in its order (from a tiny run)."""
+    from .batch import BatchMetrics
+
+    m = BatchMetrics(1, [1], 0.025, [False], [False], 0)
+    return list(m.summary(0, Scenario()).keys())
+
+
+def _run_row(run: Run, metrics_row: dict, axes) -> dict:
+    row = {"run": run.run}
+    for a, v in zip(axes, run.point):
+        row[a.key] = format_value(v)
+    row.update(planner=run.planner, seed=run.seed, crossing=run.crossing)
+    for k, v in metrics_row.items():
+        if k not in row:
+            row[k] = v
+    return row
+
+
+def _product_text(axes, planners, crossing_list, seeds) -> str:
+    parts = [f"{len(a.values)} {a.key}" for a in axes]
+    parts.append(f"{len(planners)} planner{'s' if len(planners) != 1 else ''}")
+    if crossing_list:
+        parts.append(f"{len(crossing_list)} crossings")
+    n_seeds = len(seeds) if seeds else 1
+    parts.append(f"{n_seeds} seed{'s' if n_seeds != 1 else ''}")
+    return " x ".join(parts)

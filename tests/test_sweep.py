@@ -1,0 +1,279 @@
+"""`continuum-sim sweep`: grid specs, validation, output files, resume, and rows equal to single runs."""
+
+import csv
+import dataclasses
+import io
+import json
+import re
+
+import pytest
+
+from continuum import cli, crossings, metrics, scenarios, sweep
+from continuum.simulation import Simulation
+
+SCENARIO = """
+name = "two-obstacles"
+duration = 2.0
+planner = "paper"
+
+[sensor]
+dropout = 0.1
+
+[target]
+position = [0.01, 0.01, 0.097]
+
+[[obstacles]]
+radius = 0.005
+position = [0.05, 0.01, 0.097]
+velocity = [-0.01, 0.0, 0.0]
+
+[[obstacles]]
+radius = 0.004
+position = [0.0, 0.06, 0.05]
+velocity = [0.0, -0.01, 0.0]
+"""
+
+TIMING = ("wall_s", "steps_per_s")
+
+
+@pytest.fixture
+def scenario_file(tmp_path):
+    path = tmp_path / "two.toml"
+    path.write_text(SCENARIO)
+    return path
+
+
+def run_cli(*argv):
+    out, err = io.StringIO(), io.StringIO()
+    status = cli.main(["sweep", *map(str, argv)], stdout=out, stderr=err)
+    return status, out.getvalue(), err.getvalue()
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def without_timing(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
+
+# ---- grid specs ---------------------------------------------------------------
+
+
+def test_grid_list_linear_and_log():
+    a = sweep.parse_grid("field.eta=1e-9,2e-9,5e-9")
+    assert (a.key, a.values, a.log) == ("field.eta", (1e-9, 2e-9, 5e-9), False)
+    b = sweep.parse_grid("field.rho0=0.02:0.06:5")
+    assert b.values == pytest.approx((0.02, 0.03, 0.04, 0.05, 0.06), abs=1e-15)
+    c = sweep.parse_grid("field.eta=1e-9:1e-7:3:log")
+    assert c.log and c.values == pytest.approx((1e-9, 1e-8, 1e-7), rel=1e-12)
+    d = sweep.parse_grid("estimator.iterations=1,5")
+    assert d.values == (1, 5) and all(isinstance(v, int) for v in d.values)
+    e = sweep.parse_grid("safety.hull_lateral=true,false")
+    assert e.values == (True, False)
+    assert sweep.parse_grid("field.c=3:3:1").values == (3.0,)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("field.eta", "expected KEY=SPEC"),
+    ("field.eta=", "empty SPEC"),
+    ("field.eta=1,,2", "empty value"),
+    ("field.eta=1,abc", "'abc' is not a number"),
+    ("field.eta=1,nan", "not a finite number"),
+    ("field.eta=1:2", "a range is lo:hi:n"),
+    ("field.eta=1:2:0", "n must be a whole number >= 1"),
+    ("field.eta=1:2:2.5", "n must be a whole number >= 1"),
+    ("field.eta=0:1:3:log", "log range needs lo > 0"),
+    ("field.eta=1:2:3:lin", "a range is lo:hi:n"),
+    ("field.eta=1,1", "values repeat"),
+    ("seed=1,2", "use --seeds"),
+    ("planner=1", "use --planner"),
+    ("field..eta=1", "dotted scenario key"),
+])
+def test_grid_spec_errors(text, message):
+    with pytest.raises(sweep.SweepError, match=message):
+        sweep.parse_grid(text)
+
+
+def test_seeds():
+    assert sweep.parse_seeds("3") == (0, 1, 2)
+    assert sweep.parse_seeds("2:5") == (2, 3, 4)
+    for text, message in (("0", "N must be >= 1"), ("5:2", "0 <= A < B"), ("x", "not a whole number"),
+                          ("1:2:3", "expected N or A:B")):
+        with pytest.raises(sweep.SweepError, match=message):
+            sweep.parse_seeds(text)
+
+
+# ---- validation before anything runs -------------------------------------------
+
+
+@pytest.mark.parametrize("grid, message", [
+    ("field.etaa=1e-9,2e-9", r"field\.etaa: unknown key; did you mean 'eta'\?"),
+    ("fiel.eta=1e-9", r"fiel: unknown top-level table; did you mean 'field'\?"),
+    ("field.eta=1e-9,-1", r"field\.eta: must be >= 0"),
+    ("sensor.dropout=0.5,1.5", r"sensor\.dropout: must be a probability in \[0, 1\]"),
+    ("estimator.R=1e-8,0", r"estimator\.R: .*positive definite"),
+    ("estimator.iterations=0:2:3", r"estimator\.iterations: must be >= 1"),
+    ("field.rho0=abc", r"--grid field\.rho0: 'abc' is not a number"),
+])
+def test_bad_grid_exits_2_with_one_line_and_runs_nothing(scenario_file, tmp_path, grid, message):
+    out_dir = tmp_path / "out"
+    status, out, err = run_cli(scenario_file, "--grid", grid, "--out", out_dir)
+    assert status == 2
+    assert len(err.splitlines()) == 1 and err.startswith("continuum-sim: error: ")
+    assert re.search(message, err), err
+    assert not out_dir.exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--seeds", "0"], "--seeds: N must be >= 1"),
+    (["--workers", "0"], "--workers"),
+    (["--planner", "fast"], "--planner"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler needs --backend dask"),
+])
+def test_bad_options_exit_2(scenario_file, tmp_path, argv, message):
+    status, _, err = run_cli(scenario_file, *argv, "--out", tmp_path / "out")
+    assert status == 2 and len(err.splitlines()) == 1 and message in err, err
+
+
+def test_out_is_required(scenario_file):
+    status, _, err = run_cli(scenario_file)
+    assert status == 2 and "--out" in err
+
+
+# ---- results ---------------------------------------------------------------
+
+
+def test_rows_equal_single_runs(scenario_file, tmp_path):
+    """Every row of a sweep (2 eta x 2 planners x 2 seeds, two obstacles, dropout) equals
+    Simulation + summarize of that scenario and seed; --workers 2 gives the same rows."""
+    out_dir = tmp_path / "out"
+    status, out, err = run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-7", "--planner", "paper",
+                               "--planner", "none", "--seeds", "2", "--out", out_dir, "--json")
+    assert status == 0, err
+    assert "8 runs (2 field.eta x 2 planners x 2 seeds), 640 robot-steps" in err.splitlines()[0]
+    result = json.loads(out)
+    assert result["runs"] == 8 and result["robot_steps"] == 640 and result["out"] == str(out_dir)
+    assert set(result["planners"]) == {"paper", "none"} and result["planners"]["paper"]["runs"] == 4
+    rows = read_csv(out_dir / "runs.csv")
+    assert len(rows) == 8
+    base = scenarios.load_scenario(str(scenario_file))
+    for row in rows:
+        sc = dataclasses.replace(base, planner=row["planner"], seed=int(row["seed"]),
+                                 field=dataclasses.replace(base.field, eta=float(row["field.eta"])))
+        sim = Simulation(sc)
+        ref = metrics.summarize(sim.run(), sim.scenario, 1.0)
+        for key, want in ref.items():
+            if key in TIMING:
+                continue
+            got = row[key]
+            if want is None:
+                assert got == "", (key, got)
+            elif isinstance(want, str):
+                assert got == want
+            elif isinstance(want, int):
+                assert int(got) == want, (key, got, want)
+            elif key.endswith("settle_s"):
+                assert float(got) == want, (key, got, want)
+            else:
+                assert abs(float(got) - want) <= 1e-9 * (1 + abs(want)), (key, got, want)
+    # the same sweep on two worker processes
+    out2 = tmp_path / "out2"
+    status, _, err = run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-7", "--planner", "paper",
+                             "--planner", "none", "--seeds", "2", "--out", out2, "--workers", "2", "--chunk", "2")
+    assert status == 0, err
+    key = lambda r: int(r["run"])  # noqa: E731
+    assert without_timing(sorted(read_csv(out2 / "runs.csv"), key=key)) == without_timing(sorted(rows, key=key))
+    assert read_csv(out2 / "summary.csv") == read_csv(out_dir / "summary.csv")
+
+
+def test_summary_and_pictures(scenario_file, tmp_path):
+    out_dir = tmp_path / "out"
+    status, _, err = run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-7", "--grid", "field.rho0=0.03,0.065",
+                             "--planner", "paper", "--planner", "none", "--out", out_dir)
+    assert status == 0, err
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert len(summary) == 8
+    runs = read_csv(out_dir / "runs.csv")
+    for s in summary:
+        members = [r for r in runs if r["planner"] == s["planner"]
+                   and float(r["field.eta"]) == s["field.eta"] and float(r["field.rho0"]) == s["field.rho0"]]
+        assert s["runs"] == len(members) == 1
+        assert s["worst_clearance_m"] == float(members[0]["min_clearance_m"])
+        assert s["collision_rate"] == (1.0 if int(members[0]["collisions"]) > 0 else 0.0)
+    for name in ("collision_rate_paper.png", "worst_clearance_none.png"):
+        assert (out_dir / name).read_bytes()[:4] == b"\x89PNG"
+    one = tmp_path / "one"
+    assert run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-7", "--planner", "paper", "--planner", "none",
+                   "--out", one)[0] == 0
+    assert (one / "collision_rate.png").read_bytes()[:4] == b"\x89PNG"
+    assert (one / "worst_clearance.png").exists()
+
+
+def test_interrupted_sweep_keeps_rows_and_resume_finishes_it(scenario_file, tmp_path, monkeypatch):
+    argv = [scenario_file, "--grid", "field.eta=1e-9,1e-8,1e-7", "--seeds", "2", "--chunk", "2"]
+    full = tmp_path / "full"
+    assert run_cli(*argv, "--out", full)[0] == 0
+
+    real = sweep.run_chunk
+    calls = []
+
+    def interrupted(chunk):
+        calls.append(len(chunk))
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(chunk)
+
+    monkeypatch.setattr(sweep, "run_chunk", interrupted)
+    part = tmp_path / "part"
+    status, _, err = run_cli(*argv, "--out", part)
+    assert status == 130 and "interrupted" in err
+    kept = read_csv(part / "runs.csv")
+    assert len(kept) == 4  # the two chunks that finished
+    with open(part / "runs.csv", "a") as fh:
+        fh.write("5,1e-07,paper,1")  # a row cut by the interruption
+    monkeypatch.setattr(sweep, "run_chunk", real)
+
+    status, out, err = run_cli(*argv, "--out", part, "--resume", "--json")
+    assert status == 0, err
+    result = json.loads(out)
+    assert result["runs"] == 2 and result["resumed_runs"] == 4 and result["total_runs"] == 6
+    rows = read_csv(part / "runs.csv")
+    assert sorted(int(r["run"]) for r in rows) == list(range(6))
+    key = lambda r: int(r["run"])  # noqa: E731
+    assert without_timing(sorted(rows, key=key)) == without_timing(sorted(read_csv(full / "runs.csv"), key=key))
+
+    # nothing left: a second resume runs nothing
+    status, out, _ = run_cli(*argv, "--out", part, "--resume", "--json")
+    assert status == 0 and json.loads(out)["runs"] == 0
+
+
+def test_resume_needs_the_same_sweep(scenario_file, tmp_path):
+    out_dir = tmp_path / "out"
+    assert run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-8", "--out", out_dir)[0] == 0
+    status, _, err = run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-7", "--out", out_dir, "--resume")
+    assert status == 2 and "holds a different sweep (differs in: grid)" in err
+    status, _, err = run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-8", "--out", out_dir)
+    assert status == 2 and "already holds a sweep; give --resume" in err
+    status, _, err = run_cli(scenario_file, "--out", tmp_path / "empty", "--resume")
+    assert status == 2 and "holds no sweep to resume" in err
+
+
+def test_crossings_rows_equal_single_runs(tmp_path):
+    """--crossings 2: the built-in obstacle scenario's obstacles replaced by the
+    same feasible random crossings continuum.crossings draws, each with its seed."""
+    out_dir = tmp_path / "out"
+    status, _, err = run_cli("obstacle-tip", "--crossings", "2", "--crossing-seed", "3", "--planner", "paper",
+                             "--out", out_dir)
+    assert status == 0, err
+    rows = sorted(read_csv(out_dir / "runs.csv"), key=lambda r: int(r["crossing"]))
+    drawn = crossings.random_crossings(3, n=2, feasible_only=True)
+    assert [int(r["crossing"]) for r in rows] == [0, 1]
+    for row, cr in zip(rows, drawn):
+        assert int(row["seed"]) == cr.seed and row["scenario"] == cr.name
+        sim = Simulation(dataclasses.replace(cr, planner="paper"))
+        ref = metrics.summarize(sim.run(), sim.scenario, 1.0)
+        assert int(row["steps"]) == ref["steps"] and int(row["collisions"]) == ref["collisions"]
+        assert abs(float(row["min_clearance_m"]) - ref["min_clearance_m"]) <= 1e-9
+        assert abs(float(row["max_tip_deviation_m"]) - ref["max_tip_deviation_m"]) <= 1e-9
