@@ -47,7 +47,7 @@ from .simulation import (
     _OBSTACLE_VELOCITY_SMOOTHING,
 )
 
-__all__ = ["run_batch", "shape_key", "steps_of", "BatchMetrics", "BATCH_PLANNERS", "NIS_WINDOW", "IEKF_TOL"]
+__all__ = ["run_batch", "shape_key", "steps_of", "OnlineSummary", "BatchMetrics", "BATCH_PLANNERS", "NIS_WINDOW", "IEKF_TOL"]
 
 #: Planners the batched engine runs.
 BATCH_PLANNERS = ("none", "paper", "safe")
@@ -893,3 +893,40 @@ def run_batch(scenarios: Sequence[Scenario], progress=None) -> List[dict]:
         res["wall_s"] = float(share)
         res["steps_per_s"] = json_safe(res["steps"] / share) if share > 0 else None
     return results
+
+
+class OnlineSummary:
+    """The metrics of one running :class:`~continuum.simulation.Simulation`,
+    accumulated tick by tick in constant memory: :meth:`add` each Tick, then
+    :meth:`summary` gives what continuum.metrics.summarize gives for the list
+    of those ticks."""
+
+    def __init__(self, scenario: Scenario, steps: int):
+        tg = scenario.target
+        has_target = tg is not None and (tg.position is not None or tg.circle is not None)
+        moving = tg is not None and tg.position is None and tg.circle is not None
+        self._metrics = BatchMetrics(1, [int(steps)], float(scenario.dt), [has_target], [moving],
+                                     len(scenario.obstacles))
+
+    def add(self, tick) -> None:
+        """Count one tick."""
+        row = lambda v: np.asarray(v, dtype=float).reshape(1, -1)  # noqa: E731
+        one = lambda v: np.array([v])  # noqa: E731
+        finite = all(np.all(np.isfinite(a)) for a in (tick.q_true, tick.q_est, tick.P, tick.u, tick.u_planned))
+        self._metrics.add(
+            tip_true=row(tick.tip_true), tip_est=row(tick.tip_est), target=row(tick.target),
+            q_err_max=one(float(np.max(np.abs(np.asarray(tick.q_est) - np.asarray(tick.q_true))))),
+            clearance=one(math.inf if tick.clearance_true is None else tick.clearance_true),
+            clearance_xi=one(math.nan if tick.clearance_xi is None else tick.clearance_xi),
+            nees=one(tick.nees), nis=one(math.nan if tick.nis is None else tick.nis),
+            measured=one(tick.nis is not None), collision=one(bool(tick.collision)),
+            saturated=one(bool(tick.saturated)), hold=one(str(tick.plan.status).startswith("hold")),
+            converged=one(bool(tick.converged)), nonfinite=one(bool(tick.nonfinite or not finite)),
+            dropped=one(tick.tip_meas is None),
+        )
+
+    def summary(self, scenario: Scenario, wall_s: float) -> dict:
+        """The summary of the ticks added so far (``scenario``: the one that ran)."""
+        s = self._metrics.summary(0, scenario, float(wall_s))
+        s["steps_per_s"] = json_safe(s["steps"] / wall_s) if wall_s > 0 else None
+        return s

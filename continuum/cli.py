@@ -254,9 +254,17 @@ def _cmd_run(args, out, err) -> int:
         recorder = Recorder()
     progress = _Progress(steps, err)
     ticks: List = []
+    online = None
+    if out_dir is None:  # no time series asked for: the summary in constant memory
+        from .batch import OnlineSummary
+
+        online = OnlineSummary(scenario, steps)
 
     def on_tick(tick):
-        ticks.append(tick)
+        if online is None:
+            ticks.append(tick)
+        else:
+            online.add(tick)
         if recorder is not None:
             recorder.append(tick)
         progress(tick)
@@ -275,7 +283,7 @@ def _cmd_run(args, out, err) -> int:
     finally:
         progress.close()
     wall_s = time.perf_counter() - start
-    summary = metrics.summarize(ticks, sim.scenario, wall_s)
+    summary = metrics.summarize(ticks, sim.scenario, wall_s) if online is None else online.summary(sim.scenario, wall_s)
 
     if out_dir is not None:
         _write_outputs(out_dir, recorder, sim.scenario, summary)

@@ -137,3 +137,31 @@ def test_shapes_must_agree():
         run_batch([a, dataclasses.replace(a, obstacles=())])
     with pytest.raises(ValueError, match="at least one scenario"):
         run_batch([])
+
+
+@pytest.mark.parametrize("name, planner", [("circle", "paper"), ("obstacle-mid-x", "safe"), ("zero-input", "none")])
+def test_online_summary_equals_summarize(name, planner):
+    from continuum.batch import OnlineSummary
+
+    sc = variant(name, planner, 4.0, dropout=0.2)
+    sim = Simulation(sc)
+    ticks = sim.run()
+    online = OnlineSummary(sc, len(ticks))
+    for tk in ticks:
+        online.add(tk)
+    got = online.summary(sim.scenario, 2.0)
+    want = metrics.summarize(ticks, sim.scenario, 2.0)
+    assert got["steps_per_s"] == want["steps_per_s"] and got["wall_s"] == want["wall_s"]
+    assert_same_metrics(got, want)
+
+
+def test_cli_run_json_without_out_is_the_online_summary(capsys):
+    import json
+
+    from continuum import cli
+
+    assert cli.main(["run", "obstacle-tip", "--planner", "paper", "--duration", "3", "--seed", "4", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    sc = scenarios.with_overrides(scenarios.load_scenario("obstacle-tip"), "obstacle-tip", seed=4,
+                                  planner="paper", duration=3.0)
+    assert_same_metrics(got, reference(sc))
