@@ -308,8 +308,10 @@ def _ignore_sigint():  # pragma: no cover - runs in the pool's workers
 
 
 def _local_results(chunks, workers: int):
-    """Chunk results as they finish: in this process, or in a pool of processes."""
+    """Chunk results as they finish: in this process, or in a pool of processes
+    (the first item is None, once the pool is up)."""
     if workers <= 1 or len(chunks) <= 1:
+        yield None
         for chunk in chunks:
             yield run_chunk(chunk)
         return
@@ -317,6 +319,7 @@ def _local_results(chunks, workers: int):
 
     pool = multiprocessing.get_context("fork").Pool(min(workers, len(chunks)), initializer=_ignore_sigint)
     try:
+        yield None
         for result in pool.imap_unordered(run_chunk, chunks):
             yield result
         pool.close()
@@ -327,7 +330,8 @@ def _local_results(chunks, workers: int):
 
 def _dask_results(chunks, workers: int, scheduler: Optional[str], err, processes: bool = True):
     """Chunk results as they finish on a Dask cluster: the scheduler at
-    ``scheduler``, or a LocalCluster of ``workers`` workers on 127.0.0.1."""
+    ``scheduler``, or a LocalCluster of ``workers`` workers on 127.0.0.1 (the
+    first item is None, once the cluster is up)."""
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -339,8 +343,10 @@ def _dask_results(chunks, workers: int, scheduler: Optional[str], err, processes
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
     else:
+        # on 127.0.0.1 only (worker threads in this process talk in-process)
+        where = {"host": "127.0.0.1"} if processes else {}
         cluster = LocalCluster(n_workers=max(workers, 1), threads_per_worker=1, processes=processes,
-                               host="127.0.0.1", dashboard_address="127.0.0.1:0")
+                               dashboard_address="127.0.0.1:0", **where)
         client = Client(cluster)
     futures = []
     try:
@@ -348,6 +354,7 @@ def _dask_results(chunks, workers: int, scheduler: Optional[str], err, processes
         if link:
             err.write(f"continuum-sim: sweep: Dask dashboard at {link}\n")
             err.flush()
+        yield None
         futures = client.map(run_chunk, chunks, pure=False)
         for future in as_completed(futures):
             yield future.result()
@@ -709,14 +716,15 @@ def run_sweep(source: str, base: Scenario, axes: Sequence[GridAxis], planners: S
 
     by_id = {r.run: r for r in runs}
     chunks = make_chunks(todo, chunk_size or _auto_chunk(len(todo), workers))
-    progress = SweepProgress(len(todo), todo_steps, err)
     new_rows: List[dict] = []
     steps_run = 0
-    start = time.perf_counter()
     if backend == "dask":
         results = _dask_results(chunks, workers, scheduler, err, processes=dask_processes)
     else:
         results = _local_results(chunks, workers)
+    next(results)  # the workers are up: the clock starts
+    progress = SweepProgress(len(todo), todo_steps, err)
+    start = time.perf_counter()
     try:
         with open(runs_path, "a", newline="") as fh:
             for chunk_rows, _, chunk_steps in results:

@@ -277,3 +277,24 @@ def test_crossings_rows_equal_single_runs(tmp_path):
         assert int(row["steps"]) == ref["steps"] and int(row["collisions"]) == ref["collisions"]
         assert abs(float(row["min_clearance_m"]) - ref["min_clearance_m"]) <= 1e-9
         assert abs(float(row["max_tip_deviation_m"]) - ref["max_tip_deviation_m"]) <= 1e-9
+
+
+def test_dask_backend_gives_the_local_rows(scenario_file, tmp_path, monkeypatch):
+    """--backend dask on a LocalCluster of two workers (threads in this process
+    here) writes the rows of the local backend."""
+    pytest.importorskip("dask.distributed")
+    argv = [scenario_file, "--grid", "field.eta=1e-9,1e-7", "--seeds", "2", "--chunk", "2"]
+    local = tmp_path / "local"
+    assert run_cli(*argv, "--out", local)[0] == 0
+    real = sweep._dask_results
+    monkeypatch.setattr(sweep, "_dask_results",
+                        lambda chunks, workers, scheduler, err, processes=True: real(chunks, workers, scheduler, err,
+                                                                                      processes=False))
+    remote = tmp_path / "dask"
+    status, out, err = run_cli(*argv, "--out", remote, "--backend", "dask", "--workers", "2", "--json")
+    assert status == 0, err
+    assert json.loads(out)["runs"] == 4
+    key = lambda r: int(r["run"])  # noqa: E731
+    assert without_timing(sorted(read_csv(remote / "runs.csv"), key=key)) == \
+        without_timing(sorted(read_csv(local / "runs.csv"), key=key))
+    assert "Dask dashboard at http" in err
