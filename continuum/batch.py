@@ -157,13 +157,52 @@ def _tendon_map(d):
     return M
 
 
+def uniform_points(q, n: int, d):
+    """Backbone points at xi = k/(n-1), k = 0..n-1, for each run, (B, n, 3).
+
+    On the arc, p(xi) = (a1 s1 (1 - cos xi th)/th^2, b1 s1 (1 - cos xi th)/th^2,
+    s1 sin(xi th)/th) with (a1, b1, s1) the bend coordinates at xi = 1 and
+    th = sqrt(a1^2 + b1^2). With h = th / (2 (n-1)), S_k = sin(k h)/th and
+    C_k = cos(k h): 1 - cos(xi_k th) = 2 th^2 S_k^2 and sin(xi_k th) = 2 th S_k C_k,
+    so p_k = (2 a1 s1 S_k^2, 2 b1 s1 S_k^2, 2 s1 S_k C_k); C_k + i th S_k = w^k
+    with w = exp(i h), the powers by a cumulative product: two trigonometric
+    calls per run instead of two per point, rounding growing like k eps. (The
+    imaginary part of a product of small rotations keeps its relative
+    accuracy, so S_k = Im(w^k)/th is accurate near straight; at th = 0 it is
+    k / (2 (n-1)).)"""
+    l1, l2, l3 = q[:, 0], q[:, 1], q[:, 2]
+    a1 = (l2 - l3) / (_SQRT3 * d)
+    b1 = (l2 + l3 - 2.0 * l1) / (3.0 * d)
+    s1 = (l1 + l2 + l3) / 3.0
+    th = np.sqrt(a1 * a1 + b1 * b1)
+    m = 2 * (n - 1)
+    h = th / m
+    B = q.shape[0]
+    powers = np.empty((B, n), dtype=complex)
+    powers[:, 0] = 1.0
+    powers[:, 1:] = (np.cos(h) + 1j * np.sin(h))[:, None]
+    np.cumprod(powers, axis=1, out=powers)
+    straight = th == 0.0
+    S = powers.imag / np.where(straight, 1.0, th)[:, None]
+    if straight.any():
+        S[straight] = np.arange(n) / m
+    C = powers.real
+    lateral = 2.0 * s1[:, None] * S * S
+    out = np.empty((q.shape[0], n, 3))
+    out[..., 0] = a1[:, None] * lateral
+    out[..., 1] = b1[:, None] * lateral
+    out[..., 2] = 2.0 * s1[:, None] * S * C
+    return out
+
+
 def closest_points_b(q, centres, d, samples: int = CLEARANCE_SAMPLES):
     """continuum.geometry.closest_points for each run: centres (B, M, 3) ->
     (xi* (B, M), distance (B, M))."""
     B, M = centres.shape[:2]
     xi = np.linspace(0.0, 1.0, samples)
-    pts = positions_along(q, xi, d)  # (B, N, 3)
-    d2 = np.sum((pts[:, None, :, :] - centres[:, :, None, :]) ** 2, axis=-1)  # (B, M, N)
+    pts = uniform_points(q, samples, d)  # (B, N, 3)
+    diff = pts[:, None, :, :] - centres[:, :, None, :]
+    d2 = np.einsum("bmni,bmni->bmn", diff, diff)  # (B, M, N)
     k = np.argmin(d2, axis=-1)
     km = np.clip(k, 1, samples - 2)
     y0 = np.take_along_axis(d2, (km - 1)[..., None], -1)[..., 0]
