@@ -561,12 +561,17 @@ def write_pictures(out_dir: Path, summary: List[dict], axes: Sequence[GridAxis],
                 grid[ay.values.index(r[ay.key]), ax_.values.index(r[ax_.key])] = r[key] * scale
             fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(ax_.values), 1.2 + 0.6 * len(ay.values)))
             cmap = "Reds" if key == "collision_rate" else "RdYlGn"
-            kwargs = {"vmin": 0.0, "vmax": 1.0} if key == "collision_rate" else {}
+            # collision rate on [0, 1]; clearance on a scale symmetric about 0 (red: contact)
+            lim = float(np.nanmax(np.abs(grid))) if np.any(np.isfinite(grid)) else 1.0
+            kwargs = {"vmin": 0.0, "vmax": 1.0} if key == "collision_rate" else {"vmin": -lim, "vmax": lim}
             im = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", **kwargs)
             for i in range(grid.shape[0]):
                 for j in range(grid.shape[1]):
                     if np.isfinite(grid[i, j]):
-                        ax.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=8)
+                        level = float(im.norm(grid[i, j]))
+                        dark = level > 0.6 if key == "collision_rate" else (level < 0.2 or level > 0.8)
+                        ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=8,
+                                color="white" if dark else "black")
             ax.set_xticks(range(len(ax_.values)), [_label(v) for v in ax_.values], rotation=45)
             ax.set_yticks(range(len(ay.values)), [_label(v) for v in ay.values])
             ax.set_xlabel(ax_.key)

@@ -1,0 +1,96 @@
+"""Robot-steps per second of the batched sweep engine against a loop of Simulation.step().
+
+    .venv/bin/python scripts/bench_sweep.py [--batch 100,1000] [--planners none,paper,safe]
+                                            [--safe-batch 100] [--loop-runs 3] [--workers 2]
+
+The runs are obstacle crossings (continuum.crossings, feasible ones, crossing
+seed 0; run i is crossing i mod 100 with seed i). For each planner and batch
+size B it measures, in this process:
+
+- batched: continuum.batch.run_batch over the B runs (one batch);
+- loop: Simulation(scenario).step() for every tick of the first ``--loop-runs``
+  of the same runs, one after the other (a loop over all B runs would take as
+  long as the loop rate says; its rate is what is compared);
+
+and, with ``--workers N``, the same B runs as a sweep on N processes (chunks of
+B / N runs, the local backend). Prints one Markdown table: batch size, planner,
+engine, robot-steps/s, ratio to the loop. Not a test: the numbers depend on the
+machine and its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+from continuum import crossings, sweep
+from continuum.batch import run_batch, steps_of
+from continuum.simulation import Simulation
+
+N_CROSSINGS = 100
+
+
+def crossing_runs(n: int, planner: str, pool):
+    """Run i: crossing i mod len(pool) with seed i."""
+    return [dataclasses.replace(pool[i % len(pool)], planner=planner, seed=i) for i in range(n)]
+
+
+def loop_rate(runs) -> float:
+    """Robot-steps/s of Simulation.step() over the runs, one after the other."""
+    steps = 0
+    start = time.perf_counter()
+    for sc in runs:
+        sim = Simulation(sc)
+        for _ in range(steps_of(sc)):
+            sim.step()
+        steps += steps_of(sc)
+    return steps / (time.perf_counter() - start)
+
+
+def batch_rate(runs) -> float:
+    start = time.perf_counter()
+    results = run_batch(runs)
+    return sum(r["steps"] for r in results) / (time.perf_counter() - start)
+
+
+def workers_rate(runs, workers: int) -> float:
+    items = [sweep.Run(i, (), sc.planner, sc.seed, None, sc) for i, sc in enumerate(runs)]
+    chunks = sweep.make_chunks(items, max(1, -(-len(items) // workers)))
+    results = sweep._local_results(chunks, workers)
+    next(results)  # the pool is up
+    start = time.perf_counter()
+    steps = sum(chunk_steps for _, _, chunk_steps in results)
+    return steps / (time.perf_counter() - start)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--batch", default="100,1000", help="batch sizes for none and paper")
+    p.add_argument("--safe-batch", default="100", help="batch sizes for safe")
+    p.add_argument("--planners", default="none,paper,safe")
+    p.add_argument("--loop-runs", type=int, default=3)
+    p.add_argument("--workers", type=int, default=2)
+    a = p.parse_args()
+    pool = crossings.random_crossings(0, n=N_CROSSINGS, feasible_only=True)
+    rows = []
+    for planner in a.planners.split(","):
+        sizes = [int(s) for s in (a.safe_batch if planner == "safe" else a.batch).split(",")]
+        loop = loop_rate(crossing_runs(a.loop_runs, planner, pool))
+        rows.append(("-", planner, "loop of Simulation.step()", loop, 1.0))
+        for B in sizes:
+            runs = crossing_runs(B, planner, pool)
+            rate = batch_rate(runs)
+            rows.append((B, planner, "batched, 1 process", rate, rate / loop))
+            if a.workers > 1:
+                rate_w = workers_rate(runs, a.workers)
+                rows.append((B, planner, f"batched, --workers {a.workers}", rate_w, rate_w / loop))
+            print(f"  ... {planner} B={B} done", flush=True)
+    print("| batch size | planner | engine | robot-steps/s | ratio to the loop |")
+    print("|---:|---|---|---:|---:|")
+    for B, planner, engine, rate, ratio in rows:
+        print(f"| {B} | {planner} | {engine} | {rate:,.0f} | {ratio:.1f}x |")
+
+
+if __name__ == "__main__":
+    main()
