@@ -665,6 +665,11 @@ def run_sweep(source: str, base: Scenario, axes: Sequence[GridAxis], planners: S
         raise SweepError(f"--backend: must be one of {', '.join(BACKENDS)}; got {backend!r}")
     if scheduler and backend != "dask":
         raise SweepError("--scheduler needs --backend dask")
+    if backend == "dask":
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise SweepError("--backend dask needs Dask: pip install '.[cluster]'") from None
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise SweepError(f"--workers: must be a whole number >= 1; got {workers!r}")
     if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
