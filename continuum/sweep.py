@@ -130,7 +130,8 @@ def _number(text: str, what: str):
 
 def parse_grid(text: str) -> GridAxis:
     """``KEY=SPEC`` -> GridAxis. SPEC: ``a,b,c`` (a list), ``lo:hi:n`` (n values
-    from lo to hi, linearly) or ``lo:hi:n:log`` (geometrically; lo, hi > 0).
+    from lo to hi, linearly) or ``lo:hi:n:log`` (geometrically; lo, hi > 0);
+    range values are rounded to 12 significant digits.
     Raises SweepError naming the option and what is wrong."""
     if "=" not in text:
         raise SweepError(f"--grid {text!r}: expected KEY=SPEC (e.g. field.eta=1e-9:1e-7:5:log)")
@@ -158,7 +159,8 @@ def parse_grid(text: str) -> GridAxis:
             values = np.geomspace(lo, hi, n) if n > 1 else np.array([lo])
         else:
             values = np.linspace(lo, hi, n) if n > 1 else np.array([lo])
-        values = tuple(float(v) for v in values)
+        # 12 significant digits: 1e-9:1e-7:3:log gives 1e-08, not 1.0000000000000005e-08
+        values = tuple(float(f"{v:.12g}") for v in values)
     else:
         items = spec.split(",")
         if any(not item.strip() for item in items):
