@@ -119,6 +119,7 @@ def _add_sweep_parser(sub) -> None:
     sw.add_argument("--seeds", metavar="N|A:B", help="seeds 0..N-1 or A..B-1 (default: the scenario's seed)")
     sw.add_argument("--crossings", type=_positive_int, metavar="N", help="replace the obstacles by N feasible random crossings")
     sw.add_argument("--crossing-seed", type=_seed, default=0, metavar="S", help="seed of the crossings (default 0)")
+    sw.add_argument("--all-crossings", action="store_true", help="keep crossings that no pose can clear")
     sw.add_argument("--planner", action="append", choices=PLANNERS, help="planner (repeat to compare; default: the scenario's)")
     sw.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="processes (or Dask workers) to use")
     sw.add_argument("--backend", choices=("local", "dask"), default="local", help="where the chunks run")
@@ -139,7 +140,7 @@ def _cmd_sweep(args, out, err) -> int:
         result = sweep.run_sweep(args.scenario, base, axes, args.planner or [], args.out, seeds=seeds,
                                  n_crossings=args.crossings, crossing_seed=args.crossing_seed, workers=args.workers,
                                  backend=args.backend, scheduler=args.scheduler, resume=args.resume,
-                                 chunk_size=args.chunk, err=err)
+                                 chunk_size=args.chunk, err=err, feasible_only=not args.all_crossings)
     except sweep.SweepError as exc:
         raise UsageError(str(exc)) from None
     if args.json:

@@ -9,7 +9,7 @@ A sweep is the product of
 - planners;
 - crossings (``--crossings N``: the scenario's obstacles, target and duration
   replaced by N random crossings of :mod:`continuum.crossings`, feasible ones
-  only, the same N for every grid point), or none;
+  unless ``--all-crossings``, the same N for every grid point), or none;
 - seeds (``--seeds N`` = 0..N-1, ``A:B`` = A..B-1; by default the scenario's
   seed, or with crossings each crossing's own seed).
 
@@ -636,7 +636,8 @@ class SweepProgress:
 # the sweep
 
 
-def _spec_record(source: str, base: Scenario, axes, planners, seeds, n_crossings, crossing_seed, n_runs) -> dict:
+def _spec_record(source: str, base: Scenario, axes, planners, seeds, n_crossings, crossing_seed, n_runs,
+                 feasible_only: bool = True) -> dict:
     return {
         "scenario": source,
         "scenario_sha256": hashlib.sha256(scenario_files.dump_scenario(base).encode()).hexdigest(),
@@ -645,6 +646,7 @@ def _spec_record(source: str, base: Scenario, axes, planners, seeds, n_crossings
         "seeds": None if seeds is None else list(seeds),
         "crossings": n_crossings,
         "crossing_seed": crossing_seed,
+        "feasible_only": feasible_only,
         "runs": n_runs,
     }
 
@@ -657,7 +659,8 @@ def _auto_chunk(n_runs: int, workers: int) -> int:
 def run_sweep(source: str, base: Scenario, axes: Sequence[GridAxis], planners: Sequence[str], out_dir,
               seeds: Optional[Sequence[int]] = None, n_crossings: Optional[int] = None, crossing_seed: int = 0,
               workers: int = 1, backend: str = "local", scheduler: Optional[str] = None, resume: bool = False,
-              chunk_size: Optional[int] = None, err=None, dask_processes: bool = True) -> dict:
+              chunk_size: Optional[int] = None, err=None, dask_processes: bool = True,
+              feasible_only: bool = True) -> dict:
     """Validate, plan and run a sweep into ``out_dir`` (module docstring);
     returns the ``--json`` object. Raises SweepError or ScenarioError before
     anything runs for a bad option or grid value; KeyboardInterrupt leaves
@@ -684,14 +687,15 @@ def run_sweep(source: str, base: Scenario, axes: Sequence[GridAxis], planners: S
     if n_crossings:
         from . import crossings
 
-        crossing_list = crossings.random_crossings(crossing_seed, n=n_crossings, feasible_only=True, robot=base.robot)
+        crossing_list = crossings.random_crossings(crossing_seed, n=n_crossings, feasible_only=feasible_only,
+                                                   robot=base.robot)
     runs = plan_runs(base, source, axes, planners, seeds, crossing_list)
     total_steps = sum(steps_of(r.scenario) for r in runs)
 
     out = Path(out_dir)
     runs_path = out / "runs.csv"
     spec_path = out / "sweep.json"
-    spec = _spec_record(source, base, axes, planners, seeds, n_crossings, crossing_seed, len(runs))
+    spec = _spec_record(source, base, axes, planners, seeds, n_crossings, crossing_seed, len(runs), feasible_only)
     metric_keys = _metric_keys()
     columns = run_columns(axes, metric_keys)
     grid_keys = [a.key for a in axes]

@@ -300,3 +300,14 @@ def test_dask_backend_gives_the_local_rows(scenario_file, tmp_path, monkeypatch)
     assert without_timing(sorted(read_csv(remote / "runs.csv"), key=key)) == \
         without_timing(sorted(read_csv(local / "runs.csv"), key=key))
     assert "Dask dashboard at http" in err
+
+
+def test_all_crossings_keeps_the_infeasible_ones(tmp_path):
+    out_dir = tmp_path / "out"
+    status, _, err = run_cli("obstacle-tip", "--crossings", "1", "--crossing-seed", "1", "--all-crossings",
+                             "--planner", "none", "--out", out_dir)
+    assert status == 0, err
+    (row,) = read_csv(out_dir / "runs.csv")
+    drawn = crossings.random_crossings(1, n=1, feasible_only=False)[0]
+    assert row["scenario"] == drawn.name and int(row["seed"]) == drawn.seed
+    assert json.loads((out_dir / "sweep.json").read_text())["feasible_only"] is False
