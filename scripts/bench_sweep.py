@@ -85,7 +85,8 @@ def main():
             if a.workers > 1:
                 rate_w = workers_rate(runs, a.workers)
                 rows.append((B, planner, f"batched, --workers {a.workers}", rate_w, rate_w / loop))
-            print(f"  ... {planner} B={B} done", flush=True)
+            print(f"  ... {planner} B={B}: " + ", ".join(f"{e} {r:,.0f}/s" for bb, pl, e, r, _ in rows
+                                                      if pl == planner and bb in (B, "-")), flush=True)
     print("| batch size | planner | engine | robot-steps/s | ratio to the loop |")
     print("|---:|---|---|---:|---:|")
     for B, planner, engine, rate, ratio in rows:
