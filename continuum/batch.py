@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import List, Sequence
+from typing import Dict, List, Sequence
 
 import numpy as np
 
@@ -1002,7 +1002,7 @@ def run_batch(scenarios: Sequence[Scenario], progress=None) -> List[dict]:
     ValueError for scenarios that cannot share a batch."""
     batch = _Batch(scenarios)
     results: List[dict] = [None] * batch.B  # type: ignore[list-item]
-    ends = {}
+    ends: Dict[int, List[int]] = {}
     for b, n in enumerate(batch.steps.tolist()):
         ends.setdefault(n, []).append(b)
     start = time.perf_counter()

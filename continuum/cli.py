@@ -149,7 +149,10 @@ def _add_sweep_parser(sub) -> None:
     sw.add_argument("--crossing-seed", type=_seed, default=0, metavar="S", help="seed of the crossings (default 0)")
     sw.add_argument("--all-crossings", action="store_true", help="keep crossings that no pose can clear")
     sw.add_argument(
-        "--planner", action="append", choices=PLANNERS, help="planner (repeat to compare; default: the scenario's)"
+        "--planner",
+        action="append",
+        choices=planning.names(),
+        help="planner (repeat to compare; default: the scenario's)",
     )
     sw.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="processes (or Dask workers) to use")
     sw.add_argument("--backend", choices=("local", "dask"), default="local", help="where the chunks run")

@@ -49,7 +49,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -165,11 +165,11 @@ def parse_grid(text: str) -> GridAxis:
         if log:
             if not (lo > 0.0 and hi > 0.0):
                 raise SweepError(f"{what}: a log range needs lo > 0 and hi > 0; got {lo!r}:{hi!r}")
-            values = np.geomspace(lo, hi, n) if n > 1 else np.array([lo])
+            points = np.geomspace(lo, hi, n) if n > 1 else np.array([lo])
         else:
-            values = np.linspace(lo, hi, n) if n > 1 else np.array([lo])
+            points = np.linspace(lo, hi, n) if n > 1 else np.array([lo])
         # 12 significant digits: 1e-9:1e-7:3:log gives 1e-08, not 1.0000000000000005e-08
-        values = tuple(float(f"{v:.12g}") for v in values)
+        values = tuple(float(f"{v:.12g}") for v in points)
     else:
         items = spec.split(",")
         if any(not item.strip() for item in items):
@@ -291,7 +291,7 @@ def plan_runs(
         raise SweepError(f"--grid: a key is given twice ({', '.join(keys)})")
     runs: List[Run] = []
     for point in itertools.product(*[a.values for a in axes]):
-        point_sc = apply_grid_point(base, source, list(zip(keys, point)))
+        point_sc = apply_grid_point(base, source, list(zip(keys, point, strict=True)))
         for planner in planners:
             if crossings:
                 for ci, cr in enumerate(crossings):
@@ -326,7 +326,11 @@ def run_chunk(chunk: Sequence[Tuple[int, Scenario]]):
     start = time.perf_counter()
     results = run_batch([sc for _, sc in chunk])
     wall = time.perf_counter() - start
-    return [(rid, res) for (rid, _), res in zip(chunk, results)], wall, sum(res["steps"] for res in results)
+    return (
+        [(rid, res) for (rid, _), res in zip(chunk, results, strict=True)],
+        wall,
+        sum(res["steps"] for res in results),
+    )
 
 
 def _ignore_sigint():  # pragma: no cover - runs in the pool's workers
@@ -346,8 +350,7 @@ def _local_results(chunks, workers: int):
     pool = multiprocessing.get_context("fork").Pool(min(workers, len(chunks)), initializer=_ignore_sigint)
     try:
         yield None
-        for result in pool.imap_unordered(run_chunk, chunks):
-            yield result
+        yield from pool.imap_unordered(run_chunk, chunks)
         pool.close()
     finally:
         pool.terminate()
@@ -451,11 +454,11 @@ def read_runs(path: Path, columns: Sequence[str], grid_keys: Sequence[str], n_ru
             cells = next(csv.reader([line]))
             if len(cells) != len(columns):
                 continue
-            row = {c: (v if c in grid_keys else _parse_cell(c, v)) for c, v in zip(columns, cells)}
+            row = {c: (v if c in grid_keys else _parse_cell(c, v)) for c, v in zip(columns, cells, strict=True)}
         except (ValueError, StopIteration, csv.Error):
             continue
         rid = row["run"]
-        if not (0 <= rid < n_runs) or rid in seen:
+        if not isinstance(rid, int) or not (0 <= rid < n_runs) or rid in seen:
             continue
         seen.add(rid)
         rows.append(row)
@@ -537,7 +540,7 @@ def summary_rows(rows: Sequence[dict], axes: Sequence[GridAxis], planners: Seque
             members = groups.get(texts + (planner,), [])
             if not members:
                 continue
-            row = {k: v for k, v in zip(keys, point)}
+            row = dict(zip(keys, point, strict=True))
             row["planner"] = planner
             row.update(summarize_group(members))
             out.append(row)
@@ -606,12 +609,12 @@ def write_pictures(out_dir: Path, summary: List[dict], axes: Sequence[GridAxis],
             cmap = "Reds" if key == "collision_rate" else "RdYlGn"
             # collision rate on [0, 1]; clearance on a scale symmetric about 0 (red: contact)
             lim = float(np.nanmax(np.abs(grid))) if np.any(np.isfinite(grid)) else 1.0
-            kwargs = {"vmin": 0.0, "vmax": 1.0} if key == "collision_rate" else {"vmin": -lim, "vmax": lim}
-            im = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", **kwargs)
+            vmin, vmax = (0.0, 1.0) if key == "collision_rate" else (-lim, lim)
+            im = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
             for i in range(grid.shape[0]):
                 for j in range(grid.shape[1]):
                     if np.isfinite(grid[i, j]):
-                        level = float(im.norm(grid[i, j]))
+                        level = float(im.norm(float(grid[i, j])))  # type: ignore[arg-type]  # Normalize returns a scalar for a scalar
                         dark = level > 0.6 if key == "collision_rate" else (level < 0.2 or level > 0.8)
                         ax.text(
                             j,
@@ -854,8 +857,8 @@ def _metric_keys() -> List[str]:
 
 
 def _run_row(run: Run, metrics_row: dict, axes) -> dict:
-    row = {"run": run.run}
-    for a, v in zip(axes, run.point):
+    row: Dict[str, Any] = {"run": run.run}
+    for a, v in zip(axes, run.point, strict=True):
         row[a.key] = format_value(v)
     row.update(planner=run.planner, seed=run.seed, crossing=run.crossing)
     for k, v in metrics_row.items():

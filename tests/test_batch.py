@@ -56,7 +56,7 @@ def check_batch(base, seeds=(0, 1, 2)):
     got = run_batch(runs)
     assert len(got) == len(runs)
     refs = [reference(sc) for sc in runs]
-    for g, r in zip(got, refs):
+    for g, r in zip(got, refs, strict=True):
         assert_same_metrics(g, r)
     return got, refs
 
@@ -102,7 +102,7 @@ def test_mixed_parameters_in_one_batch():
                             estimator=dataclasses.replace(base.estimator, R=2.5e-7, iterations=1)),
         dataclasses.replace(base, seed=5, robot=dataclasses.replace(base.robot, speed_max=0.01, process_sigma=1e-6)),
     ]
-    for g, sc in zip(run_batch(runs), runs):
+    for g, sc in zip(run_batch(runs), runs, strict=True):
         assert_same_metrics(g, reference(sc))
 
 
@@ -123,7 +123,7 @@ def test_runs_of_different_lengths_share_a_batch():
             dataclasses.replace(base, seed=3, duration=2.0)]
     got = run_batch(runs)
     assert [g["steps"] for g in got] == [60, 120, 80]
-    for g, sc in zip(got, runs):
+    for g, sc in zip(got, runs, strict=True):
         assert_same_metrics(g, reference(sc))
 
 

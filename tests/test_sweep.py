@@ -272,7 +272,7 @@ def test_crossings_rows_equal_single_runs(tmp_path):
     rows = sorted(read_csv(out_dir / "runs.csv"), key=lambda r: int(r["crossing"]))
     drawn = crossings.random_crossings(3, n=2, feasible_only=True)
     assert [int(r["crossing"]) for r in rows] == [0, 1]
-    for row, cr in zip(rows, drawn):
+    for row, cr in zip(rows, drawn, strict=True):
         assert int(row["seed"]) == cr.seed and row["scenario"] == cr.name
         sim = Simulation(dataclasses.replace(cr, planner="paper"))
         ref = metrics.summarize(sim.run(), sim.scenario, 1.0)

@@ -59,7 +59,9 @@ def project(camera, p_world):
 def test_page_loads_and_the_canvas_renders(page):
     canvas = page.page.locator("canvas").first
     assert canvas.is_visible()
-    shot = canvas.screenshot()
+    # a page screenshot clipped to the canvas: an element screenshot waits for the element to be
+    # "stable", which a canvas redrawn 40 times a second on a loaded machine may never be
+    shot = page.page.screenshot(clip=canvas.bounding_box(), timeout=120_000)
     # the grid, the arm, the ghost, the target and the obstacle: well above a blank canvas
     assert nonblank(shot) > 0.03
     im = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB")).astype(int)
