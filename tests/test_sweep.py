@@ -113,10 +113,10 @@ def test_seeds():
 @pytest.mark.parametrize("grid, message", [
     ("field.etaa=1e-9,2e-9", r"field\.etaa: unknown key; did you mean 'eta'\?"),
     ("fiel.eta=1e-9", r"fiel: unknown top-level table; did you mean 'field'\?"),
-    ("field.eta=1e-9,-1", r"field\.eta: must be >= 0"),
-    ("sensor.dropout=0.5,1.5", r"sensor\.dropout: must be a probability in \[0, 1\]"),
+    ("field.eta=1e-9,-1", r"field\.eta: must be in \[0, 0\.001\]"),
+    ("sensor.dropout=0.5,1.5", r"sensor\.dropout: must be in \[0, 1\]"),
     ("estimator.R=1e-8,0", r"estimator\.R: .*positive definite"),
-    ("estimator.iterations=0:2:3", r"estimator\.iterations: must be >= 1"),
+    ("estimator.iterations=0:2:3", r"estimator\.iterations: must be an integer in \[1, 100\]"),
     ("field.rho0=abc", r"--grid field\.rho0: 'abc' is not a number"),
 ])
 def test_bad_grid_exits_2_with_one_line_and_runs_nothing(scenario_file, tmp_path, grid, message):

@@ -71,6 +71,9 @@ class Page:
         before = set(app.server.get_clients())
         self.frames = []
         self.page = browser.new_page(viewport=VIEWPORT)
+        # a software-rendered page on a loaded 2-core machine can take far longer than playwright's
+        # 30 s default to answer; these are deadlines, not timings
+        self.page.set_default_timeout(120_000)
         self.page.on("websocket", lambda ws: ws.on("framereceived", self._on_frame))
         self.page.goto(app.url)
         self.page.wait_for_selector("canvas", timeout=120_000)  # generous: a loaded machine
