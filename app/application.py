@@ -44,8 +44,9 @@ from .controls import PAPER_VALUES, Controls, Settings, settings_from_scenario
 from .gui import Gui, build_gui
 from .loop import LoopThread
 from .recording import DEFAULT_MAX_RECORD_S, Recording, check_max_record_s
-from .scene import SceneView
+from .scene import LEGEND, SceneView
 from .security import ConnectionGuard, RenderSlots, guarded_viser_server
+from .status import StatusBoard
 
 __all__ = ["App"]
 
@@ -132,6 +133,7 @@ class App:
         self.guard = ConnectionGuard(host, token=token, require_token=require_token)
         self.server = guarded_viser_server(self.guard, host=host, port=port, label="continuum-app", verbose=verbose)
         self.scene = SceneView(self.server, self, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
+        self.status = StatusBoard(self.server)
         self.gui: Gui = build_gui(self.server, self, self.controls.settings, tuple(self.scenario_sources), menu_name)
         self._next_uid = 0
         self.obstacle_uids: List[int] = []
@@ -149,7 +151,6 @@ class App:
         self._last_plot = 0.0
         self._recording: Optional[Recording] = None
         self._savers: List[threading.Thread] = []
-        self._status_lines: deque = deque(maxlen=4)
         self._shots = RenderSlots(MAX_SCREENSHOTS)
         self.error: Optional[str] = None
         self.last_recording: List[Path] = []
@@ -297,15 +298,17 @@ class App:
         returns that thread at once (so viser's callback pool is not held while
         the browser renders); None when refused: this browser already has one in
         progress, or MAX_SCREENSHOTS are. Failures are reported in the status."""
-        return screenshots.start(self._shots, client, lambda: self.screenshot(client, timeout), self._status)
+        return screenshots.start(
+            self._shots, client, lambda: self.screenshot(client, timeout), lambda line: self._status(line, client)
+        )
 
     # ---- the loop thread --------------------------------------------------------------
-    def _status(self, line: str) -> None:
-        self._status_lines.append(line)
+    def _status(self, line: str, client: Optional[viser.ClientHandle] = None) -> None:
+        """Show a status message to every browser, or to ``client`` only (:class:`~app.status.StatusBoard`)."""
         try:
-            self.gui.show_status("\n\n".join(self._status_lines))
+            self.status.post(line, client)
         except Exception:
-            pass
+            log.exception("could not show a status message")
 
     def _report(self, where: str, exc: BaseException) -> None:
         """Log a failed user change / tick and show it in the GUI."""
@@ -481,11 +484,15 @@ class App:
         if self._recording is None:
             self.output_dir.mkdir(parents=True, exist_ok=True)
             self._recording = Recording(
-                self.server, self.output_dir / f"session-{screenshots.stamp()}", self.max_record_s
+                self.server,
+                self.output_dir / f"session-{screenshots.stamp()}",
+                self.max_record_s,
+                legend=LEGEND,
+                margin_mm=1000.0 * self.sim.scenario.safety.margin,
             )
             self.gui.show_recording(True)
             cap = readouts.duration(self.max_record_s)
-            self._status(f"recording to `{self._recording.base}.*` (at most {cap})")
+            self._status(f"recording to {self._recording.base.name}.* (at most {cap})")
         return False
 
     def _do_record_stop(self, args: dict) -> bool:
@@ -535,7 +542,7 @@ class App:
             return
         rec, self._recording = self._recording, None
         self.gui.show_recording(False)
-        self._status(f"{why}saving `{rec.base}.*` ...")
+        self._status(f"{why}saving {rec.base.name}.* ...")
         saver = threading.Thread(target=self._save_recording, args=(rec,), name="continuum-saver", daemon=True)
         self._savers.append(saver)
         saver.start()
@@ -544,7 +551,7 @@ class App:
         try:
             paths = rec.save()
             self.last_recording = paths
-            self._status("saved " + ", ".join(f"`{p.name}`" for p in paths) + f" in `{rec.base.parent}`")
+            self._status("saved " + ", ".join(p.name for p in paths) + f" in the folder {rec.base.parent.name}")
         except Exception as exc:
             log.exception("saving the recording failed")
             self._report("recording", exc)
@@ -569,6 +576,8 @@ class App:
         if now - self._last_readout >= READOUT_PERIOD:
             self._last_readout = now
             self.gui.show_readouts(self._readout_text())
+            tick = self.last_tick
+            self.gui.show_key_readouts(readouts.key_readouts(tick), None if tick is None else tick.plan.status)
 
     def _run_commands(self, commands) -> bool:
         """Run each command, reporting the ones that fail; whether one asked for a tick."""
@@ -624,7 +633,8 @@ class App:
         now = time.monotonic()
         if now - self._last_plot >= PLOT_PERIOD and len(self._history) >= 2:
             self._last_plot = now
-            self.gui.show_plots(*readouts.plot_series(self._history))
+            margin_mm = 1000.0 * self.sim.scenario.safety.margin
+            self.gui.show_plots(*readouts.plot_series(self._history), margin_mm=margin_mm)
 
     def _readout_text(self) -> str:
         """The Read-outs folder's text (:func:`app.readouts.readout_markdown`)."""

@@ -1,7 +1,10 @@
 """The control panel: widgets, their callbacks, read-outs and live plots.
 
 :func:`build_gui` builds it one folder at a time (``_run_folder``,
-``_gains_folder``, ...). Callbacks (run by viser on its thread pool) only call
+``_gains_folder``, ...): Run and the key read-outs on top, the other folders
+in tabs below them (Gains first), so that a laptop's screen shows the run
+controls, the gains and the key numbers at once. Every control has a hint
+(:data:`HINTS`, or the number fields' own). Callbacks (run by viser on its thread pool) only call
 the methods of an :class:`~app.actions.Actions`, which record the request for
 the loop thread; the loop thread shows its results through the ``show_*`` and
 ``sync_*`` methods of :class:`Gui`.
@@ -21,11 +24,13 @@ from viser import uplot
 
 from continuum import planning
 
+from . import readouts as ro
 from .actions import Actions
 from .controls import Settings
+from .palette import tendon_hex
 from .widgets import InputGate, NumberField, VectorField, on_checked, set_value
 
-__all__ = ["Gui", "build_gui", "NUMBER_FIELDS", "POSITION_RANGE_MM", "VELOCITY_RANGE_MM_S"]
+__all__ = ["Gui", "build_gui", "NUMBER_FIELDS", "POSITION_RANGE_MM", "VELOCITY_RANGE_MM_S", "HINTS", "TABS"]
 
 #: The number fields: key -> (label, display unit, display units per stored
 #: unit, lo, hi (stored units), log scale).
@@ -87,11 +92,16 @@ class Gui:
     screenshot: viser.GuiButtonHandle
     record: viser.GuiButtonHandle
     stop: viser.GuiButtonHandle
-    status: viser.GuiMarkdownHandle
     error: viser.GuiMarkdownHandle
     readouts: viser.GuiMarkdownHandle
+    key_readouts: viser.GuiMarkdownHandle
+    planner_status: viser.GuiTextHandle
+    """The planner's status in plain words; its hint holds the planner's own words."""
+    tabs: viser.GuiTabGroupHandle
     plot_error: viser.GuiUplotHandle
     plot_clearance: viser.GuiUplotHandle
+    no_clearance: viser.GuiMarkdownHandle
+    """The note shown instead of the clearance plot when there is no obstacle."""
     plot_tendons: viser.GuiUplotHandle
     gate: InputGate
 
@@ -130,19 +140,33 @@ class Gui:
         self.error.content = text or ""
         self.error.visible = bool(text)
 
-    def show_status(self, text: str) -> None:
-        self.status.content = text
-
     def show_readouts(self, text: str) -> None:
         self.readouts.content = text
+
+    def show_key_readouts(self, text: str, planner_status: Optional[str]) -> None:
+        """The lines above the tabs and the planner's status (plain words; the
+        status itself on hover)."""
+        self.key_readouts.content = text
+        if planner_status is None:
+            self.planner_status.value = ro.NONE
+            self.planner_status.hint = "no tick yet"
+        else:
+            self.planner_status.value = ro.planner_words(planner_status)
+            self.planner_status.hint = f"planner status: {planner_status}"
 
     def show_recording(self, recording: bool) -> None:
         self.record.disabled = recording
         self.stop.disabled = not recording
 
-    def show_plots(self, t, tip_err_mm, clearance_mm, q_true_mm, q_est_mm) -> None:
+    def show_plots(self, t, tip_err_mm, clearance_mm, q_true_mm, q_est_mm, margin_mm: float = 0.0) -> None:
+        """The plots' new data; without a clearance (no obstacle) the clearance
+        plot gives way to a one-line note."""
         self.plot_error.data = (t, tip_err_mm)
-        self.plot_clearance.data = (t, clearance_mm)
+        has_clearance = bool(np.isfinite(np.asarray(clearance_mm, dtype=float)).any())
+        self.plot_clearance.visible = has_clearance
+        self.no_clearance.visible = not has_clearance
+        if has_clearance:
+            self.plot_clearance.data = (t, clearance_mm, *ro.clearance_lines(t, margin_mm))
         self.plot_tendons.data = (t, *q_true_mm, *q_est_mm)
 
 
@@ -154,16 +178,32 @@ def _selected_uid(obstacle: viser.GuiDropdownHandle) -> Optional[int]:
     return int(v[9:])
 
 
-def _plot(gui: viser.GuiApi, title: str, series: Sequence[uplot.Series], n_y: int) -> viser.GuiUplotHandle:
+#: Room (CSS px) for the y axis's numbers and ticks: "100.05" fits.
+Y_AXIS_PX = 64
+
+
+def _plot(
+    gui: viser.GuiApi,
+    title: str,
+    series: Sequence[uplot.Series],
+    n_y: int,
+    y_range: Optional[Sequence[float]] = None,
+    visible: bool = True,
+) -> viser.GuiUplotHandle:
+    """A plot against t; its y axis wide enough for its numbers, its y scale
+    fixed to ``y_range`` (None: fitted to the data)."""
     data = tuple(np.zeros(2) for _ in range(n_y + 1))
     data[0][1] = 1.0
+    y = uplot.Scale(auto=True) if y_range is None else uplot.Scale(auto=False, range=(y_range[0], y_range[1]))
     return gui.add_uplot(
         data,
         (uplot.Series(label="t (s)"), *series),
         title=title,
-        scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
+        scales={"x": uplot.Scale(time=False, auto=True), "y": y},
+        axes=(uplot.Axis(scale="x"), uplot.Axis(scale="y", size=Y_AXIS_PX)),
         legend=uplot.Legend(show=True),
         aspect=1.6,
+        visible=visible,
     )
 
 
@@ -200,7 +240,6 @@ def _run_folder(
         h["screenshot"] = gui.add_button("Screenshot", icon=viser.Icon.CAMERA)
         h["record"] = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red")
         h["stop"] = gui.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP, disabled=True)
-        h["status"] = gui.add_markdown("")
     on_checked(h["pause"], _setter(actions, "paused"))
     _on_click(h["step"], actions.step_once)
     _on_click(h["reset"], actions.reset)
@@ -323,19 +362,75 @@ def _view_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, 
     return boxes
 
 
+#: The note shown instead of an empty clearance plot.
+NO_CLEARANCE_NOTE = "*No obstacles: no clearance to plot.*"
+
+
 def _plots_folder(gui: viser.GuiApi) -> Dict[str, Any]:
-    """Plots (last 20 s): tip error, clearance, tendon lengths."""
-    colours = ("#d62728", "#2ca02c", "#1f77b4")
-    true = tuple(uplot.Series(label=f"l{i + 1}", stroke=colours[i], width=1.5) for i in range(3))
-    est = tuple(uplot.Series(label=f"l{i + 1} est", stroke=colours[i], width=1.0, dash=(4.0, 3.0)) for i in range(3))
+    """Plots (last 20 s): tip error, clearance (with its zero and safety
+    margin lines, within CLEARANCE_RANGE_MM), tendon lengths (in the scene's
+    tendon colours)."""
+    true = tuple(uplot.Series(label=f"l{i + 1}", stroke=tendon_hex(i), width=1.5) for i in range(3))
+    est = tuple(uplot.Series(label=f"l{i + 1} est", stroke=tendon_hex(i), width=1.0, dash=(4.0, 3.0)) for i in range(3))
     with gui.add_folder("Plots (last 20 s)"):
         error = (uplot.Series(label="error", stroke="#d62728", width=1.5),)
-        clearance = (uplot.Series(label="clearance", stroke="#1f77b4", width=1.5),)
+        clearance = (
+            uplot.Series(label="clearance", stroke="#1f77b4", width=1.5),
+            uplot.Series(label="contact", stroke="#000000", width=1.0),
+            uplot.Series(label="safety margin", stroke="#e377c2", width=1.0, dash=(5.0, 4.0)),
+        )
         return {
             "plot_error": _plot(gui, "tip estimation error (mm)", error, 1),
-            "plot_clearance": _plot(gui, "clearance (mm)", clearance, 1),
+            "plot_clearance": _plot(gui, "clearance (mm)", clearance, 3, y_range=ro.CLEARANCE_RANGE_MM, visible=False),
+            "no_clearance": gui.add_markdown(NO_CLEARANCE_NOTE),
             "plot_tendons": _plot(gui, "tendon lengths (mm): true, estimated dashed", true + est, 6),
         }
+
+
+def _key_readouts(gui: viser.GuiApi) -> Dict[str, Any]:
+    """The key read-outs (t, tip error, clearance, target, tip) and the planner's status."""
+    return {
+        "key_readouts": gui.add_markdown(ro.key_readouts(None)),
+        "planner_status": gui.add_text("Planner says", ro.NONE, disabled=True, hint="no tick yet"),
+    }
+
+
+#: The tabs below Run, in order: label -> icon. Gains comes first (shown at first).
+TABS = {
+    "Gains": viser.Icon.ADJUSTMENTS,
+    "Obstacles": viser.Icon.CIRCLES,
+    "Plots": viser.Icon.CHART_LINE,
+    "Read-outs": viser.Icon.TABLE,
+    "View": viser.Icon.EYE,
+}
+
+#: The hint of each control of :class:`Gui` that has no hint of its own (the
+#: number and vector fields have theirs).
+HINTS = {
+    "pause": "stop and go on with the simulation",
+    "step": "pause and advance exactly one tick",
+    "reset": "restart at t = 0 with a new random initial estimate",
+    "scenario": "restart with another scenario",
+    "planner": "how the arm moves: paper (eqs. 24-28), safe (with barriers), none",
+    "screenshot": "save this browser's view as a PNG and download it",
+    "record": "record the scene and the time series (HTML player, .viser, CSV, NPZ)",
+    "stop": "stop the recording and save its files",
+    "paper_values": "set Q, R, eta, rho0 and c to the paper's Table I",
+    "obstacle": "the obstacle the controls below act on",
+    "motion": "scripted: its own path; velocity: the velocity below; hold: stays put",
+    "add_obstacle": "add an obstacle at a free spot near the arm",
+    "remove_obstacle": "remove the selected obstacle",
+    "show_tendons": "draw the three tendons in their plot colours",
+    "show_arrows": "draw the attractive and repulsive velocities",
+    "show_shells": "draw each obstacle's rho0 influence shell",
+}
+
+
+def _add_hints(handles: Mapping[str, Any]) -> None:
+    """Give each control named in :data:`HINTS` its hint."""
+    for key, hint in HINTS.items():
+        if key in handles:
+            handles[key].hint = hint
 
 
 def build_gui(
@@ -346,22 +441,29 @@ def build_gui(
     gui = server.gui
     gui.configure_theme(control_width="medium", show_share_button=False)
     run = _run_folder(gui, actions, settings, scenario_names, current)
-    gains = _gains_folder(gui, actions, settings)
-    sensor = _sensor_folder(gui, actions, settings)
-    obstacles = _obstacles_folder(gui, actions)
-    view = _view_folder(gui, actions, settings)
-    with gui.add_folder("Read-outs"):
+    key = _key_readouts(gui)
+    tabs = gui.add_tab_group()
+    tab = {label: tabs.add_tab(label, icon) for label, icon in TABS.items()}
+    with tab["Gains"]:
+        gains = _gains_folder(gui, actions, settings)
+        sensor = _sensor_folder(gui, actions, settings)
+    with tab["Obstacles"]:
+        obstacles = _obstacles_folder(gui, actions)
+    with tab["Plots"]:
+        plots = _plots_folder(gui)
+    with tab["Read-outs"]:
         readouts = gui.add_markdown("waiting for the first tick")
-    plots = _plots_folder(gui)
+    with tab["View"]:
+        view = _view_folder(gui, actions, settings)
+    handles: Dict[str, Any] = {**run, **key, **obstacles, **view, **plots}
+    _add_hints({**handles, "paper_values": gains["paper_values"]})
     return Gui(
         server=server,
         sliders={**gains["sliders"], **sensor},
         paper_values=gains["paper_values"],
         dropout=sensor["dropout"],
         readouts=readouts,
+        tabs=tabs,
         gate=InputGate.install(server),
-        **run,
-        **obstacles,
-        **view,
-        **plots,
+        **handles,
     )

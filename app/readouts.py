@@ -24,7 +24,25 @@ __all__ = [
     "readout_markdown",
     "history_row",
     "plot_series",
+    "planner_words",
+    "key_readouts",
+    "clearance_lines",
+    "CLEARANCE_RANGE_MM",
 ]
+
+#: The clearance plot's y range (mm): the approach, the contact and a little beyond.
+CLEARANCE_RANGE_MM = (-20.0, 60.0)
+
+#: A planner status (its start) -> what it means in plain words.
+PLANNER_WORDS = (
+    ("ok: length limits", "heading for the target (at a tendon length limit)"),
+    ("ok", "heading for the target"),
+    ("filtered", "steering around an obstacle"),
+    ("fallback", "backing away from the nearest obstacle (safety fallback)"),
+    ("hold: estimate not converged", "holding still until the estimate converges"),
+    ("hold: estimate not finite", "holding still: the estimate is lost"),
+    ("stopped", "stopped: the planner failed"),
+)
 
 #: A dash for a value a tick does not have (no NIS yet, no obstacle).
 NONE = "–"
@@ -106,7 +124,41 @@ def tick_rows(tick, collision_ticks: int) -> Sequence[str]:
         f"| tendons true (mm) | {_mm_list(tick.q_true)} |",
         f"| tendons est. (mm) | {_mm_list(tick.q_est)} |",
         f"| speeds (mm/s) | {_mm_list(tick.u, '+.2f')}{' (saturated)' if tick.saturated else ''} |",
-        f"| planner | {tick.plan.status} |",
+        f"| target | {_mm_point(tick.target)} |",
+        f"| tip (true) | {_mm_point(tick.tip_true)} |",
+        f"| planner | {planner_words(tick.plan.status)} |",
+    )
+
+
+def planner_words(status: str) -> str:
+    """The planner's ``status`` in plain words (the status itself when it is
+    none of :data:`PLANNER_WORDS`)."""
+    for start, words in PLANNER_WORDS:
+        if status == start or status.startswith(start + ":") or status.startswith(start + " "):
+            return words
+    return status
+
+
+def _mm_point(p) -> str:
+    """A point (m) as ``(x, y, z) mm``; ``none`` for None (no target)."""
+    if p is None:
+        return "none"
+    return "(" + ", ".join(f"{1000 * x:.1f}" for x in p) + ") mm"
+
+
+def key_readouts(tick, duration_s: Optional[float] = None) -> str:
+    """The few lines shown above the tabs: t (of ``duration_s``), the tip
+    error, the clearance, the target and the tip (true) positions."""
+    if tick is None:
+        return "waiting for the first tick"
+    t = f"t = {tick.t:.2f} s" + ("" if duration_s is None else f" of {duration_s:.1f} s")
+    clear = NONE if tick.clearance_true is None else f"{1000 * tick.clearance_true:.1f} mm"
+    hit = " · **COLLISION**" if tick.collision else ""
+    return "  \n".join(
+        (
+            f"{t} · tip error {1000 * viz.tip_error(tick):.2f} mm · clearance {clear}{hit}",
+            f"target {_mm_point(tick.target)} · tip {_mm_point(tick.tip_true)}",
+        )
     )
 
 
@@ -156,9 +208,17 @@ def history_row(tick) -> HistoryRow:
     )
 
 
+def clearance_lines(t, margin_mm: float):
+    """The clearance plot's reference lines over the times ``t``: zero
+    (contact) and the safety margin (mm)."""
+    t = np.asarray(t, dtype=float)
+    return np.zeros(len(t)), np.full(len(t), float(margin_mm))
+
+
 def plot_series(rows: Sequence[HistoryRow], every: int = 4):
     """Every ``every``-th row as the plots take them: (t, tip error,
-    clearance, tendons true (3 arrays), tendons estimated (3 arrays))."""
+    clearance clamped to :data:`CLEARANCE_RANGE_MM` (NaN stays NaN: no
+    obstacle), tendons true (3 arrays), tendons estimated (3 arrays))."""
     h = list(rows)[::every]
     t = np.array([r.t for r in h])
     q_true = np.array([r.q_true_mm for r in h]).T
@@ -166,7 +226,7 @@ def plot_series(rows: Sequence[HistoryRow], every: int = 4):
     return (
         t,
         np.array([r.tip_error_mm for r in h]),
-        np.array([r.clearance_mm for r in h]),
+        np.clip(np.array([r.clearance_mm for r in h]), *CLEARANCE_RANGE_MM),
         tuple(q_true),
         tuple(q_est),
     )

@@ -13,7 +13,9 @@ What a :class:`Recording` holds in memory is bounded whatever its length:
   is cut into parts of :data:`SCENE_PART_S` seconds: each finished part is
   written by a saver thread as ``<base>.viser`` + ``<base>.html`` (the first)
   or ``<base>.part<k>.viser`` + ``.html``, each playable on its own (a part
-  starts from the whole scene as it was then).
+  starts from the whole scene as it was then). The ``.html`` is viser's
+  player with a side panel (:mod:`app.player`): the legend and the part's
+  time series, with a cursor following the player's timeline.
 
 So :meth:`Recording.save` (the Stop button, the duration cap, Ctrl-C or
 SIGTERM) only compresses the last scene part and copies the streamed files,
@@ -31,12 +33,15 @@ import math
 import queue
 import threading
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import viser
 
+from continuum import viz
 from continuum.recorder import Recorder
+
+from .player import SeriesRow, player_html
 
 __all__ = ["Recording", "DEFAULT_MAX_RECORD_S", "SCENE_PART_S", "CHUNK_TICKS", "scene_files", "check_max_record_s"]
 
@@ -204,12 +209,31 @@ class SeriesWriter:
         np.savez(self.npz_path, **arrays)
 
 
+def _series_row(tick, tau: float) -> SeriesRow:
+    """What the player's plots keep of one tick shown at player time ``tau`` (s)."""
+    clearance = None if tick.clearance_true is None else 1000.0 * float(tick.clearance_true)
+    q = tuple(1000.0 * float(x) for x in tick.q_true)
+    return SeriesRow(float(tau), float(tick.t), 1000.0 * float(viz.tip_error(tick)), clearance, (q[0], q[1], q[2]))
+
+
 class Recording:
     """One recording to ``<base>.*`` of the scene of ``server`` and of the
     ticks given to :meth:`tick`, ``max_s`` s of them at most."""
 
-    def __init__(self, server: viser.ViserServer, base: Path, max_s: float = DEFAULT_MAX_RECORD_S):
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        base: Path,
+        max_s: float = DEFAULT_MAX_RECORD_S,
+        legend: Sequence[Tuple[Sequence[int], str]] = (),
+        margin_mm: float = 0.0,
+    ):
+        """``legend`` ((colour, words) pairs) and ``margin_mm`` (the clearance
+        plot's safety margin line) are what the player page shows beside the scene."""
         self.base = Path(base)
+        self.legend = tuple(legend)
+        self.margin_mm = float(margin_mm)
+        self._part_rows: List[SeriesRow] = []  # the current scene part's ticks, for its player page
         self.max_s = check_max_record_s(max_s)
         self._server = server
         self.ticks = 0
@@ -256,6 +280,7 @@ class Recording:
             raise RuntimeError("the recording is already saved")
         if self._scene is None:  # a new part: it starts from the scene as it is now
             self._scene = self._server.get_scene_serializer()
+        self._part_rows.append(_series_row(tick, self._part_elapsed))
         self._scene.insert_sleep(dt)
         self._chunk.append(tick)
         self.ticks += 1
@@ -278,17 +303,20 @@ class Recording:
     def _next_part(self) -> None:
         """Hand the finished scene part to a saver thread; the next tick starts
         a fresh one (none is left registered with the server if none comes)."""
-        scene, base = self._scene, self._part_base(self._part)
-        self._scene = None
+        scene, base, rows = self._scene, self._part_base(self._part), self._part_rows
+        self._scene, self._part_rows = None, []
         self._part += 1
         self._part_elapsed = 0.0
-        saver = threading.Thread(target=self._save_part, args=(scene, base), name="continuum-scene-part", daemon=True)
+        saver = threading.Thread(
+            target=self._save_part, args=(scene, base, rows), name="continuum-scene-part", daemon=True
+        )
         self._part_savers.append(saver)
         saver.start()
 
-    def _save_part(self, scene, base: Path) -> List[Path]:
+    def _save_part(self, scene, base: Path, rows: Sequence[SeriesRow] = ()) -> List[Path]:
         try:
             data, html = scene_files(scene)
+            html = player_html(html, rows, self.legend, self.margin_mm)
             viser_path = base.parent / (base.name + ".viser")
             html_path = base.parent / (base.name + ".html")
             viser_path.write_bytes(data)

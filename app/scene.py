@@ -20,8 +20,9 @@ import viser
 from continuum import kinematics, viz
 
 from .actions import Actions
+from .palette import TENDON_COLOURS
 
-__all__ = ["SceneView", "INITIAL_CAMERA"]
+__all__ = ["SceneView", "INITIAL_CAMERA", "LEGEND"]
 
 # colours (RGB 0-255)
 TRUTH = (52, 120, 196)
@@ -35,7 +36,20 @@ OBSTACLE_HIT = (220, 30, 30)
 SHELL = (150, 160, 190)
 V_ATT = (20, 170, 60)
 V_REP = (220, 40, 40)
-TENDON = (40, 40, 40)
+
+#: What the scene's colours mean, (colour, words), for the panel's and the player's legend.
+LEGEND = (
+    (TRUTH, "true arm"),
+    (GHOST, "estimated arm (EKF)"),
+    (MEAS, "measured tip"),
+    (TARGET, "target"),
+    (OBSTACLE, "obstacle"),
+    (OBSTACLE_HIT, "obstacle in collision"),
+    (PSP_ACTIVE, "active control point"),
+    (V_ATT, "attractive velocity"),
+    (V_REP, "repulsive velocity"),
+    *((c, f"tendon {i + 1}") for i, c in enumerate(TENDON_COLOURS)),
+)
 
 #: A view of the 10 cm arm, its target and an obstacle crossing its middle.
 INITIAL_CAMERA: Dict[str, Any] = {
@@ -108,7 +122,11 @@ class SceneView:
             color=GHOST, opacity=0.35, side="double", cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
         self.tendons = scene.add_line_segments(
-            "/robot/truth/tendons", self._tendon_segments(q0), TENDON, thickness=1.5, thickness_units="screen"
+            "/robot/truth/tendons",
+            self._tendon_segments(q0),
+            self._tendon_colours(),
+            thickness=1.5,
+            thickness_units="screen",
         )
         self._n_psp = -1
         self.psp: Optional[viser.LineSegmentsHandle] = None
@@ -132,6 +150,10 @@ class SceneView:
     def _tendon_segments(self, q) -> np.ndarray:
         lines = viz.tendon_polylines(q, self.robot.d, N_POINTS)  # (3, n, 3)
         return np.concatenate([np.stack([ln[:-1], ln[1:]], axis=1) for ln in lines])
+
+    def _tendon_colours(self) -> np.ndarray:
+        """Each tendon's segments in its own colour (:data:`~app.palette.TENDON_COLOURS`)."""
+        return np.repeat(np.array(TENDON_COLOURS, np.uint8), N_POINTS - 1, axis=0)[:, None, :].repeat(2, axis=1)
 
     def _ensure_psp(self, n: int) -> None:
         if n == self._n_psp:

@@ -79,7 +79,7 @@ def start(
             return
         finally:
             slots.release(client.client_id)
-        status(f"screenshot saved: `{path}` ({time.monotonic() - t0:.1f} s)")
+        status(f"screenshot saved: {path.name} ({time.monotonic() - t0:.1f} s)")
 
     thread = threading.Thread(target=run, name=f"continuum-screenshot-{client.client_id}", daemon=True)
     try:

@@ -198,7 +198,7 @@ def test_paper_values_restore_table_one_exactly(app):
 def test_bad_values_are_reported_not_fatal(app):
     app.set_param(planner="warp")
     iterate(app, 1)
-    assert "planner" in app.gui.status.content and "warp" in app.gui.status.content
+    assert "planner" in app.status.text() and "warp" in app.status.text()
     assert app.controls.settings.planner == app.sim.planner_mode == "safe"  # refused, undone
     iterate(app, 3)
     assert app.ticks == 4
@@ -282,7 +282,7 @@ def test_obstacles_move_add_and_remove(app):
 def test_an_unknown_command_is_reported(app):
     app.controls.command("warp")
     iterate(app, 1)
-    assert "warp" in app.gui.status.content and "unknown command" in app.gui.status.content
+    assert "warp" in app.status.text() and "unknown command" in app.status.text()
     assert app.ticks == 1
 
 

@@ -197,7 +197,7 @@ def test_the_scenario_menu_never_loads_a_path(app, client, tmp_path):
     assert app.load_scenario(str(toml)) is False
     assert app.load_scenario("/dev/zero") is False
     iterations_after(app, 3)
-    assert app.sim.scenario.name == name and "unknown scenario" in app.gui.status.content
+    assert app.sim.scenario.name == name and "unknown scenario" in app.status.text()
 
 
 def test_a_refusal_is_logged_once_per_element_and_the_widget_set_back(app, client, caplog):

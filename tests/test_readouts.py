@@ -17,6 +17,7 @@ def hand_built_tick(**changes):
     fields = dict(
         t=1.25,
         tip_true=np.array([0.0, 0.0, 0.1]),
+        target=np.array([0.02, -0.0105, 0.09]),
         tip_est=np.array([0.0003, 0.0004, 0.1]),
         tip_sigma=0.00025,
         windowed_nis=2.5,
@@ -77,7 +78,9 @@ def test_readouts_of_a_hand_built_tick():
         "| tendons true (mm) | 100.00, 99.50, 101.25 |",
         "| tendons est. (mm) | 100.10, 99.40, 101.20 |",
         "| speeds (mm/s) | +1.50, -2.00, +0.00 |",
-        "| planner | ok |",
+        "| target | (20.0, -10.5, 90.0) mm |",
+        "| tip (true) | (0.0, 0.0, 100.0) mm |",
+        "| planner | heading for the target |",
         "| obstacle 3 | scripted, (45, -35, 60) mm |",
         "| obstacle 7 | dragged, (0, 20, 100) mm |",
         "| recording | 1 min 16 s of at most 10 min 0 s, 2.3 MB written |",
@@ -105,3 +108,42 @@ def test_history_and_plot_series_in_mm():
     np.testing.assert_allclose(err, [0.5, 0.5, 0.5])
     assert len(q_true) == len(q_est) == 3
     np.testing.assert_allclose(q_est[1], [99.4, 99.4, 99.4])
+
+
+def test_the_planners_status_in_plain_words():
+    words = readouts.planner_words
+    assert words("ok") == "heading for the target"
+    assert words("ok: length limits") == "heading for the target (at a tendon length limit)"
+    assert words("filtered") == "steering around an obstacle"
+    assert words("filtered: barrier relaxed by 11.76 mm/s") == "steering around an obstacle"
+    assert words("fallback: QP failed (x); stepping along the worst barrier's gradient") == (
+        "backing away from the nearest obstacle (safety fallback)"
+    )
+    assert words("hold: estimate not converged") == "holding still until the estimate converges"
+    assert words("hold: estimate not finite") == "holding still: the estimate is lost"
+    assert words("stopped: planner failed") == "stopped: the planner failed"
+    assert words("something new") == "something new"  # unknown: shown as it is
+    assert words("okay") == "okay"  # a prefix only counts at a word's end
+
+
+def test_key_readouts_in_mm_with_target_and_tip():
+    assert readouts.key_readouts(None) == "waiting for the first tick"
+    text = readouts.key_readouts(hand_built_tick(), duration_s=16.0)
+    assert text == (
+        "t = 1.25 s of 16.0 s · tip error 0.50 mm · clearance 12.3 mm  \n"
+        "target (20.0, -10.5, 90.0) mm · tip (0.0, 0.0, 100.0) mm"
+    )
+    hit = readouts.key_readouts(hand_built_tick(clearance_true=None, collision=True, target=None))
+    assert hit == "t = 1.25 s · tip error 0.50 mm · clearance – · **COLLISION**  \ntarget none · tip (0.0, 0.0, 100.0) mm"
+
+
+def test_clearance_is_clamped_to_its_range_and_has_zero_and_margin_lines():
+    lo, hi = readouts.CLEARANCE_RANGE_MM
+    assert (lo, hi) == (-20.0, 60.0)
+    ticks = [hand_built_tick(t=0.1 * k, clearance_true=c) for k, c in enumerate((3.8, 0.0305, -0.5, None))]
+    t, _, clear, _, _ = readouts.plot_series([readouts.history_row(x) for x in ticks], every=1)
+    np.testing.assert_allclose(clear[:3], [60.0, 30.5, -20.0])  # 3.8 m and -0.5 m clamped, 30.5 mm kept
+    assert np.isnan(clear[3])  # no obstacle: stays a gap
+    zero, margin = readouts.clearance_lines(t, 1.5)
+    np.testing.assert_array_equal(zero, [0.0] * 4)
+    np.testing.assert_array_equal(margin, [1.5] * 4)

@@ -72,7 +72,7 @@ def test_the_cap_stops_and_saves_a_recording(tmp_path):
         for _ in range(10):
             app.iterate()
         assert not app.recording
-        assert "cap" in app.gui.status.content
+        assert "cap" in app.status.text()
         wait_for(lambda: len(app.last_recording) == 4, timeout=60, what="the capped recording saved")
         data = np.load(next(p for p in app.last_recording if p.suffix == ".npz"))
         assert len(data["t"]) == 4
@@ -196,14 +196,14 @@ def test_at_most_64_obstacles_each_placed_clear_of_the_others_and_the_arm(tmp_pa
             app.iterate()
         assert len(app.sim.obstacles) == len(app.obstacle_uids) == MAX_OBSTACLES
         assert app.add_obstacle() is False
-        assert f"at most {MAX_OBSTACLES} obstacles" in app.gui.status.content
+        assert f"at most {MAX_OBSTACLES} obstacles" in app.status.text()
         app.iterate()
         assert len(app.sim.obstacles) == MAX_OBSTACLES
         # a command already queued past the limit is refused where the loop applies it
         app.controls.command("add_obstacle", spec=None)
         app.iterate()
         assert len(app.sim.obstacles) == MAX_OBSTACLES
-        assert "add obstacle" in app.gui.status.content
+        assert "add obstacle" in app.status.text()
 
         robot = app.sim.scenario.robot
         info = app.sim.obstacle_info()
@@ -232,7 +232,7 @@ def test_no_free_spot_is_refused_with_a_message(tmp_path, monkeypatch):
         app.add_obstacle()
         app.iterate()
         assert len(app.sim.obstacles) == n
-        assert "no free spot for a new obstacle" in app.gui.status.content
+        assert "no free spot for a new obstacle" in app.status.text()
     finally:
         app.stop()
 

@@ -460,12 +460,12 @@ def test_the_screenshot_button_returns_at_once_and_is_limited(app, monkeypatch):
     tb = app.screenshot_for(b)
     assert tb is not None and started.get(timeout=20) == 102
     assert app.screenshot_for(c) is None  # two in all
-    assert "refused" in app.gui.status.content
+    assert "refused" in app.status.text()
     release.set()
     ta.join(30)
     tb.join(30)
     assert not ta.is_alive() and not tb.is_alive()
-    assert "screenshot failed" in app.gui.status.content
+    assert "screenshot failed" in app.status.text()
     tc = app.screenshot_for(c)  # the slots are free again
     assert tc is not None and started.get(timeout=20) == 103
     tc.join(30)

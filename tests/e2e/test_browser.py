@@ -172,7 +172,7 @@ def test_the_screenshot_button_writes_a_png(page, app):
     im = Image.open(io.BytesIO(data))
     assert im.size == (page.client.camera.image_width, page.client.camera.image_height)
     assert nonblank(im) > 0.03
-    assert "screenshot saved" in app.gui.status.content
+    assert "screenshot saved" in app.status.text()
 
 
 def test_dragging_the_obstacle_toward_the_arm_moves_the_arm_away(page, app):
@@ -241,7 +241,7 @@ def test_a_second_browser_watches_too_and_closing_it_mid_screenshot_breaks_nothi
         page.wait(0.2)
     assert not shooter.is_alive(), "the screenshot did not end after its browser left"
     new = set(out.glob("screenshot-*.png")) - before if out.exists() else set()
-    status = app.gui.status.content
+    status = app.status.text()
     assert ("screenshot failed" in status and not new) or ("screenshot saved" in status and len(new) == 1)
 
     # everything goes on: the loop ticks, the first browser still gets updates
