@@ -634,7 +634,8 @@ class App:
         if now - self._last_plot >= PLOT_PERIOD and len(self._history) >= 2:
             self._last_plot = now
             margin_mm = 1000.0 * self.sim.scenario.safety.margin
-            self.gui.show_plots(*readouts.plot_series(self._history), margin_mm=margin_mm)
+            t, tip_error, clearance, q_true, q_est = readouts.plot_series(self._history)
+            self.gui.show_plots(t, tip_error, clearance, q_true, q_est, margin_mm=margin_mm)
 
     def _readout_text(self) -> str:
         """The Read-outs folder's text (:func:`app.readouts.readout_markdown`)."""

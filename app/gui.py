@@ -148,10 +148,10 @@ class Gui:
         status itself on hover)."""
         self.key_readouts.content = text
         if planner_status is None:
-            self.planner_status.value = ro.NONE
+            set_value(self.planner_status, ro.NONE)
             self.planner_status.hint = "no tick yet"
         else:
-            self.planner_status.value = ro.planner_words(planner_status)
+            set_value(self.planner_status, ro.planner_words(planner_status))
             self.planner_status.hint = f"planner status: {planner_status}"
 
     def show_recording(self, recording: bool) -> None:

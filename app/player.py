@@ -104,7 +104,9 @@ _SCRIPT = r"""
   function fmt(v) { return Math.abs(v) >= 100 ? v.toFixed(0) : Math.abs(v) >= 10 ? v.toFixed(1) : v.toFixed(2); }
   function plot(id, title, lines, range) {
     var lo = Infinity, hi = -Infinity;
-    lines.forEach(function (ln) { ln.y.forEach(function (v) { if (v !== null) { lo = Math.min(lo, v); hi = Math.max(hi, v); } }); });
+    lines.forEach(function (ln) {
+      ln.y.forEach(function (v) { if (v !== null) { lo = Math.min(lo, v); hi = Math.max(hi, v); } });
+    });
     if (range) { lo = range[0]; hi = range[1]; }
     if (!(hi > lo)) { lo = (isFinite(lo) ? lo : 0) - 1; hi = lo + 2; }
     var svg = el("svg", {id: id, viewBox: "0 0 " + W + " " + H, "data-title": title});
@@ -113,10 +115,12 @@ _SCRIPT = r"""
     function Y(v) { return T + (1 - (Math.min(Math.max(v, lo), hi) - lo) / (hi - lo)) * (H - T - B); }
     el("rect", {x: L, y: T, width: W - L - R, height: H - T - B, fill: "none", stroke: "#bbb"}, svg);
     [lo, (lo + hi) / 2, hi].forEach(function (v) {
-      el("text", {x: L - 4, y: Y(v), "font-size": 10, "text-anchor": "end", "dominant-baseline": "middle"}, svg).textContent = fmt(v);
+      var at = {x: L - 4, y: Y(v), "font-size": 10, "text-anchor": "end", "dominant-baseline": "middle"};
+      el("text", at, svg).textContent = fmt(v);
     });
     [t0, t1].forEach(function (t, i) {
-      el("text", {x: X(t), y: H - 4, "font-size": 10, "text-anchor": i ? "end" : "start"}, svg).textContent = t.toFixed(1) + " s";
+      var at = {x: X(t), y: H - 4, "font-size": 10, "text-anchor": i ? "end" : "start"};
+      el("text", at, svg).textContent = t.toFixed(1) + " s";
     });
     lines.forEach(function (ln) {
       var d = "", pen = false;
@@ -129,12 +133,14 @@ _SCRIPT = r"""
       el("path", {d: d, fill: "none", stroke: ln.colour, "stroke-width": ln.width || 1.5,
                   "stroke-dasharray": ln.dash || "", "class": "series", "data-label": ln.label}, svg);
     });
-    var cursor = el("line", {x1: L, x2: L, y1: T, y2: H - B, stroke: "#000", "stroke-width": 1, "class": "cursor"}, svg);
+    var at = {x1: L, x2: L, y1: T, y2: H - B, stroke: "#000", "stroke-width": 1, "class": "cursor"};
+    var cursor = el("line", at, svg);
     document.getElementById("%(plots_id)s").appendChild(svg);
     return function (t) { var x = X(t); cursor.setAttribute("x1", x); cursor.setAttribute("x2", x); };
   }
   function flat(v) { return D.t.map(function () { return v; }); }
-  var movers = [plot("plot-tip-error", "tip estimation error (mm)", [{y: D.tip_error_mm, colour: "#d62728", label: "error"}])];
+  var movers = [plot("plot-tip-error", "tip estimation error (mm)",
+                     [{y: D.tip_error_mm, colour: "#d62728", label: "error"}])];
   if (D.clearance_mm.some(function (v) { return v !== null; })) {
     movers.push(plot("plot-clearance", "clearance (mm)", [
       {y: flat(0), colour: "#000", width: 1, label: "contact"},
@@ -168,7 +174,8 @@ _SCRIPT = r"""
       window.continuumCursor.tau = tau;
       if (i >= 0) {
         var c = D.clearance_mm[i];
-        now.textContent = "t = " + t.toFixed(2) + " s · tip error " + (D.tip_error_mm[i] === null ? "–" : D.tip_error_mm[i].toFixed(2)) +
+        var e = D.tip_error_mm[i];
+        now.textContent = "t = " + t.toFixed(2) + " s · tip error " + (e === null ? "–" : e.toFixed(2)) +
           " mm · clearance " + (c === null ? "–" : c.toFixed(1) + " mm");
       }
     }

@@ -92,7 +92,7 @@ class StatusBoard:
 
     def _forget(self, client: Any) -> None:
         with self._lock:
-            self._lists.pop(getattr(client, "client_id", None), None)
+            self._lists.pop(int(getattr(client, "client_id", -1)), None)
 
 
 def _remove(handle: Any) -> None:

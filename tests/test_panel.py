@@ -10,13 +10,13 @@ from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+from test_app import iterate, new_app, wait_for
 
-from app import application, gui as gui_mod, player, readouts
+from app import application, player, readouts
+from app import gui as gui_mod
 from app.palette import TENDON_COLOURS, tendon_hex
 from app.scene import LEGEND
 from app.status import INFO_SECONDS, MAX_MESSAGES, StatusBoard, plain
-
-from test_app import iterate, new_app, wait_for
 
 
 class FakeNote:

@@ -134,7 +134,9 @@ def test_key_readouts_in_mm_with_target_and_tip():
         "target (20.0, -10.5, 90.0) mm · tip (0.0, 0.0, 100.0) mm"
     )
     hit = readouts.key_readouts(hand_built_tick(clearance_true=None, collision=True, target=None))
-    assert hit == "t = 1.25 s · tip error 0.50 mm · clearance – · **COLLISION**  \ntarget none · tip (0.0, 0.0, 100.0) mm"
+    assert hit == (
+        "t = 1.25 s · tip error 0.50 mm · clearance – · **COLLISION**  \ntarget none · tip (0.0, 0.0, 100.0) mm"
+    )
 
 
 def test_clearance_is_clamped_to_its_range_and_has_zero_and_margin_lines():
