@@ -395,13 +395,13 @@ def _key_readouts(gui: viser.GuiApi) -> Dict[str, Any]:
     }
 
 
-#: The tabs below Run, in order: label -> icon. Gains comes first (shown at first).
+#: The tabs below Run, in order: label -> the folders they hold. Gains comes
+#: first (shown at first); short labels without icons keep them on one line.
 TABS = {
-    "Gains": viser.Icon.ADJUSTMENTS,
-    "Obstacles": viser.Icon.CIRCLES,
-    "Plots": viser.Icon.CHART_LINE,
-    "Read-outs": viser.Icon.TABLE,
-    "View": viser.Icon.EYE,
+    "Gains": ("Gains (live)", "Sensor"),
+    "Scene": ("Obstacles", "View"),
+    "Plots": ("Plots (last 20 s)",),
+    "Numbers": ("Read-outs",),
 }
 
 #: The hint of each control of :class:`Gui` that has no hint of its own (the
@@ -443,18 +443,18 @@ def build_gui(
     run = _run_folder(gui, actions, settings, scenario_names, current)
     key = _key_readouts(gui)
     tabs = gui.add_tab_group()
-    tab = {label: tabs.add_tab(label, icon) for label, icon in TABS.items()}
+    tab = {label: tabs.add_tab(label) for label in TABS}
     with tab["Gains"]:
         gains = _gains_folder(gui, actions, settings)
         sensor = _sensor_folder(gui, actions, settings)
-    with tab["Obstacles"]:
+    with tab["Scene"]:
         obstacles = _obstacles_folder(gui, actions)
+        view = _view_folder(gui, actions, settings)
     with tab["Plots"]:
         plots = _plots_folder(gui)
-    with tab["Read-outs"]:
-        readouts = gui.add_markdown("waiting for the first tick")
-    with tab["View"]:
-        view = _view_folder(gui, actions, settings)
+    with tab["Numbers"]:
+        with gui.add_folder("Read-outs"):
+            readouts = gui.add_markdown("waiting for the first tick")
     handles: Dict[str, Any] = {**run, **key, **obstacles, **view, **plots}
     _add_hints({**handles, "paper_values": gains["paper_values"]})
     return Gui(

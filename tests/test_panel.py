@@ -115,7 +115,7 @@ def test_status_goes_to_the_board_not_the_panel(app):
 
 
 def test_the_tabs_put_gains_first():
-    assert list(gui_mod.TABS) == ["Gains", "Obstacles", "Plots", "Read-outs", "View"]
+    assert list(gui_mod.TABS) == ["Gains", "Scene", "Plots", "Numbers"]
 
 
 def test_every_control_has_a_hint(app):
