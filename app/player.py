@@ -92,7 +92,7 @@ _STYLE = f"""
 _SCRIPT = r"""
 (function () {
   var D = JSON.parse(document.getElementById("%(data_id)s").textContent);
-  var W = 330, H = 120, L = 46, R = 8, T = 8, B = 20, NS = "http://www.w3.org/2000/svg";
+  var W = 330, H = 132, L = 46, R = 8, T = 20, B = 20, NS = "http://www.w3.org/2000/svg";
   var t0 = D.t.length ? D.t[0] : 0, t1 = D.t.length ? D.t[D.t.length - 1] : 1;
   if (t1 <= t0) t1 = t0 + 1;
   function el(name, attrs, parent) {
@@ -110,7 +110,7 @@ _SCRIPT = r"""
     if (range) { lo = range[0]; hi = range[1]; }
     if (!(hi > lo)) { lo = (isFinite(lo) ? lo : 0) - 1; hi = lo + 2; }
     var svg = el("svg", {id: id, viewBox: "0 0 " + W + " " + H, "data-title": title});
-    el("text", {x: L, y: T + 2, "font-size": 11, "dominant-baseline": "hanging"}, svg).textContent = title;
+    el("text", {x: L, y: 4, "font-size": 11, "dominant-baseline": "hanging"}, svg).textContent = title;
     function X(t) { return L + (t - t0) / (t1 - t0) * (W - L - R); }
     function Y(v) { return T + (1 - (Math.min(Math.max(v, lo), hi) - lo) / (hi - lo)) * (H - T - B); }
     el("rect", {x: L, y: T, width: W - L - R, height: H - T - B, fill: "none", stroke: "#bbb"}, svg);
