@@ -9,11 +9,10 @@ from __future__ import annotations
 import time
 
 import pytest
+from conftest import free_port
 
 from app.application import App
 from continuum.scenarios import load_scenario
-
-from conftest import free_port
 
 pytestmark = pytest.mark.e2e
 
@@ -48,7 +47,7 @@ def test_run_buttons_and_gains_fit_a_laptop_screen(laptop, app):
     page.get_by_text("Q (m²)", exact=True).wait_for(state="visible", timeout=120_000)
     rects = page.evaluate(_RECTS, list(IN_VIEW))
     app.set_param(paused=False)
-    for name, r in zip(IN_VIEW, rects):
+    for name, r in zip(IN_VIEW, rects, strict=True):
         print(f"\n{name}: {r}")
         assert r is not None and r["height"] > 0, f"{name} is not shown"
         assert 0 <= r["top"] and r["bottom"] <= LAPTOP["height"], f"{name} is outside the 720 px view"
