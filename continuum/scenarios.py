@@ -86,7 +86,21 @@ __all__ = [
 ]
 
 #: The built-in scenarios, in the order of the paper's figures (Fig. 5, 6, 7, 8a, 8b).
-BUILTIN_NAMES: Tuple[str, ...] = ("zero-input", "circle", "obstacle-tip", "obstacle-mid-x", "obstacle-mid-y")
+#: The paper's scenarios, in the order of its figures (Fig. 5, 6, 7, 8a, 8b); listed first.
+PAPER_SCENARIOS: Tuple[str, ...] = ("zero-input", "circle", "obstacle-tip", "obstacle-mid-x", "obstacle-mid-y")
+
+
+def _discover_builtins() -> Tuple[str, ...]:
+    """Every ``builtin_scenarios/*.toml`` of the package, by stem: the paper's
+    first (in figure order), then the others alphabetically. A new built-in is
+    one file in that folder."""
+    folder = resources.files("continuum").joinpath("builtin_scenarios")
+    stems = {entry.name[: -len(".toml")] for entry in folder.iterdir() if entry.name.endswith(".toml")}
+    return tuple(n for n in PAPER_SCENARIOS if n in stems) + tuple(sorted(stems - set(PAPER_SCENARIOS)))
+
+
+#: The built-in scenarios (package data, discovered at import).
+BUILTIN_NAMES: Tuple[str, ...] = _discover_builtins()
 
 #: Largest scenario file read, bytes (1 MiB; a scenario is a few hundred bytes).
 MAX_FILE_BYTES = 1 << 20

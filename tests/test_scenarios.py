@@ -8,6 +8,7 @@ import io
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import tomllib
@@ -89,6 +90,14 @@ def test_builtins_load_with_their_names_and_descriptions():
         assert sc.name == name
         line = scenarios.describe(name)
         assert line and "\n" not in line and line == sc.description
+
+
+def test_builtins_are_the_packaged_files_paper_first():
+    folder = Path(scenarios.__file__).parent / "builtin_scenarios"
+    files = sorted(p.stem for p in folder.glob("*.toml"))
+    names = scenarios.builtin_names()
+    assert sorted(names) == files
+    assert names[:5] == scenarios.PAPER_SCENARIOS
 
 
 def test_builtins_match_the_figures_they_reproduce():
