@@ -28,6 +28,11 @@ Definitions (SI units, t is the tick's time):
 - ``target_reached_s``: first time |tip_true - target| <= 2 mm (fixed target);
   ``max_tip_deviation_m``: the largest |tip_true - target| after that (how far
   avoidance pushed the tip away).
+
+:class:`RunTally` keeps four of these (collisions, min clearance, final tip
+error, tip estimate settle time) tick by tick in constant memory, for a run
+that is watched live instead of collected; :func:`r_mismatch` says how far a
+filter's R is from the tracker's noise variance.
 """
 
 from __future__ import annotations
@@ -39,6 +44,9 @@ import numpy as np
 
 __all__ = [
     "summarize",
+    "RunTally",
+    "tracker_variance",
+    "r_mismatch",
     "settle_time",
     "rms",
     "mean_or_none",
@@ -201,3 +209,75 @@ def summarize(ticks: Sequence, scenario, wall_s: float) -> dict:
         j = int(np.argmin([tk.clearance_true if tk.clearance_true is not None else math.inf for tk in ticks]))
         summary["min_clearance_xi"] = ticks[j].clearance_xi
     return {k: json_safe(v) if not isinstance(v, str) else v for k, v in summary.items()}
+
+
+class RunTally:
+    """The end-of-run numbers of a run that is stepped live, kept tick by tick
+    in constant memory, by the definitions of :func:`summarize`:
+    ``collisions``, ``min_clearance_m``, ``tip_error_final_m`` (None without a
+    target), ``tip_estimate_settle_s`` (within :data:`TIP_SETTLE_M`), and
+    ``steps``, ``first_collision_s``, ``tip_estimate_error_final_m``.
+    ``RunTally(scenario)``, then :meth:`add` each tick, :meth:`summary`."""
+
+    def __init__(self, scenario):
+        self.has_target = _has_target(scenario)
+        self.steps = 0
+        self.collisions = 0
+        self.first_collision_s: Optional[float] = None
+        self.min_clearance_m: Optional[float] = None
+        self.tip_error_final_m: Optional[float] = None
+        self.tip_estimate_error_final_m: Optional[float] = None
+        self._settle_s: Optional[float] = None
+        """t of the first tick of the current stretch within the threshold."""
+
+    def add(self, tick) -> None:
+        """Count one tick (ticks in the order they were stepped)."""
+        self.steps += 1
+        if tick.collision:
+            self.collisions += 1
+            if self.first_collision_s is None:
+                self.first_collision_s = float(tick.t)
+        c = tick.clearance_true
+        if c is not None and (self.min_clearance_m is None or c < self.min_clearance_m):
+            self.min_clearance_m = float(c)
+        tip_true = np.asarray(tick.tip_true, dtype=float)
+        if self.has_target and tick.target is not None:
+            self.tip_error_final_m = float(np.linalg.norm(tip_true - np.asarray(tick.target, dtype=float)))
+        e = float(np.linalg.norm(np.asarray(tick.tip_est, dtype=float) - tip_true))
+        self.tip_estimate_error_final_m = e
+        if not (e <= TIP_SETTLE_M):  # NaN counts as outside, as in settle_index
+            self._settle_s = None
+        elif self._settle_s is None:
+            self._settle_s = float(tick.t)
+
+    def summary(self) -> dict:
+        """The numbers so far (JSON-safe; None for what does not exist)."""
+        values = {
+            "steps": self.steps,
+            "collisions": self.collisions,
+            "first_collision_s": self.first_collision_s,
+            "min_clearance_m": self.min_clearance_m,
+            "tip_error_final_m": self.tip_error_final_m,
+            "tip_estimate_error_final_m": self.tip_estimate_error_final_m,
+            "tip_estimate_settle_s": self._settle_s,
+        }
+        return {k: json_safe(v) for k, v in values.items()}
+
+
+def tracker_variance(sigma: float) -> float:
+    """The variance sigma^2 (m^2) of a tracker with noise std ``sigma`` (m):
+    the R under which the filter's model matches the simulated sensor."""
+    return float(sigma) ** 2
+
+
+def r_mismatch(R: float, sigma: float) -> float:
+    """How many times R and sigma^2 differ, whichever is larger: max(R /
+    sigma^2, sigma^2 / R) >= 1 (inf when exactly one of them is 0, 1 when
+    both are)."""
+    var = tracker_variance(sigma)
+    R = float(R)
+    if R == var:
+        return 1.0
+    if R <= 0.0 or var <= 0.0:
+        return math.inf
+    return max(R / var, var / R)

@@ -236,13 +236,17 @@ class Simulation:
         self._replace(safety=safety)
         self.planner.safety = safety
 
-    def set_estimator(self, Q=None, R=None) -> None:
-        """Change the filter's Q and/or R (scalar times I, or 3x3), live."""
-        changes = {name: value for name, value in (("Q", Q), ("R", R)) if value is not None}
+    def set_estimator(self, Q=None, R=None, iterations=None) -> None:
+        """Change the filter's Q and/or R (scalar times I, or 3x3) and/or the
+        passes of its measurement update (``iterations``, 1 = eq. (22)), live."""
+        given = (("Q", Q), ("R", R), ("iterations", iterations))
+        changes = {name: value for name, value in given if value is not None}
         estimator = self._changed("estimator", changes)
-        matrices = {name: as_covariance(getattr(estimator, name), name) for name in changes}
+        matrices = {name: as_covariance(getattr(estimator, name), name) for name in changes if name != "iterations"}
         for name, matrix in matrices.items():
             setattr(self.ekf, name, matrix)
+        if "iterations" in changes:
+            self.ekf.iterations = int(changes["iterations"])  # checked above: a whole number in range
         self._replace(estimator=estimator)
 
     def set_sensor(self, sigma=None, dropout=None) -> None:

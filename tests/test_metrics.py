@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from types import SimpleNamespace
@@ -185,3 +186,68 @@ def test_recorder_columns(tmp_path):
     rec.save_npz(tmp_path / "ts.npz")
     with np.load(tmp_path / "ts.npz") as z:
         assert z["q_true"].shape == (2, 3) and z["status"].tolist() == ["ok", "ok"]
+
+
+# ---------------------------------------------------------------------------
+# the running tally of a live run, against summarize on the same ticks
+
+
+def _hand_made_run():
+    """Ticks with collisions, a clearance minimum, a settle after a relapse and a target."""
+    est_err = [3e-3, 0.5e-3, 2e-3, 0.6e-3, 0.8e-3, 0.9e-3]
+    tip_err = [10e-3, 3e-3, 1.5e-3, 4e-3, 1e-3, 2.5e-3]
+    clear = [0.02, 0.004, -0.001, -0.002, 0.003, None]
+    return [_tick(k, tip_true=(tip_err[k], 0.0, 0.1), tip_est=(tip_err[k], est_err[k], 0.1), clearance=clear[k],
+                  collision=clear[k] is not None and clear[k] < 0) for k in range(6)]
+
+
+@pytest.mark.parametrize("target", [True, False])
+def test_run_tally_agrees_with_summarize(target):
+    sc = Scenario(name="hand", planner="paper", dt=0.1, target=TargetSpec(position=(0.0, 0.0, 0.1)) if target else None)
+    ticks = _hand_made_run()
+    tally = metrics.RunTally(sc)
+    for tk in ticks:
+        tally.add(tk)
+    got, want = tally.summary(), metrics.summarize(ticks, sc, wall_s=1.0)
+    for key in ("steps", "collisions", "first_collision_s", "min_clearance_m", "tip_error_final_m",
+                "tip_estimate_settle_s"):
+        assert got[key] == want[key], key
+    assert got["collisions"] == 2 and got["min_clearance_m"] == -0.002
+    assert got["tip_estimate_settle_s"] == pytest.approx(0.3)
+    assert got["tip_error_final_m"] == (pytest.approx(2.5e-3) if target else None)
+    assert got["tip_estimate_error_final_m"] == pytest.approx(0.9e-3)
+    json.dumps(got, allow_nan=False)
+
+
+def test_run_tally_of_a_simulated_run_agrees_with_summarize():
+    from continuum.scenarios import load_scenario
+    from continuum.simulation import Simulation
+
+    sc = dataclasses.replace(load_scenario("obstacle-mid-x"), planner="none", duration=10.0)  # it hits
+    ticks = Simulation(sc, seed=2).run()
+    tally = metrics.RunTally(sc)
+    for tk in ticks:
+        tally.add(tk)
+    got, want = tally.summary(), metrics.summarize(ticks, sc, wall_s=1.0)
+    assert want["collisions"] > 0 and want["tip_estimate_settle_s"] is not None
+    for key in ("steps", "collisions", "first_collision_s", "min_clearance_m", "tip_error_final_m",
+                "tip_estimate_settle_s"):
+        assert got[key] == want[key], key
+
+
+def test_an_empty_tally_and_a_relapse_at_the_end():
+    sc = Scenario(name="plain", planner="none", dt=0.1)
+    tally = metrics.RunTally(sc)
+    assert tally.summary()["steps"] == 0 and tally.summary()["tip_estimate_settle_s"] is None
+    tally.add(_tick(0, tip_est=(0.0, 0.0, 0.1)))
+    assert tally.summary()["tip_estimate_settle_s"] == 0.0
+    tally.add(_tick(1, tip_est=(0.0, float("nan"), 0.1)))  # NaN is outside: not settled
+    assert tally.summary()["tip_estimate_settle_s"] is None
+
+
+def test_r_mismatch_is_the_larger_ratio_of_r_and_sigma_squared():
+    assert metrics.tracker_variance(1e-4) == pytest.approx(1e-8, rel=1e-15)
+    assert metrics.r_mismatch(2.5e-7, 1e-4) == pytest.approx(25.0)  # Table I's R against section IV's sigma
+    assert metrics.r_mismatch(1e-8, 1e-3) == pytest.approx(100.0)  # sigma raised alone
+    assert metrics.r_mismatch(1e-8, 1e-4) == pytest.approx(1.0)
+    assert metrics.r_mismatch(1e-8, 0.0) == math.inf and metrics.r_mismatch(0.0, 0.0) == 1.0

@@ -251,3 +251,30 @@ def test_gate_stays_shut_when_the_filter_contradicts_the_data():
     assert min(k.windowed_nis for k in ticks[10:]) > 15.0
     assert not any(k.converged for k in ticks)
     np.testing.assert_array_equal(ticks[-1].q_true, [0.1, 0.1, 0.1])
+
+
+def test_the_ekf_iterations_change_live_and_are_checked():
+    from continuum.estimation import TendonEKF
+
+    sim = Simulation(scenario(estimator=EstimatorParams(iterations=5)))
+    sim.step()
+    sim.set_estimator(iterations=1)
+    assert sim.ekf.iterations == 1 and isinstance(sim.ekf.iterations, int)
+    assert sim.scenario.estimator.iterations == 1
+    # the filter's next update is the one of a single-pass filter built on its state, not a 5-pass one
+    ekf = sim.ekf
+    x, P, z = ekf.x.copy(), ekf.P.copy(), K.position(sim.q_true, 1.0, sim.scenario.robot.d) + 2e-3
+    u = np.array([1e-3, -1e-3, 0.0])
+    est = sim.scenario.estimator
+    one, five = (TendonEKF(x, P, est.Q, est.R, sim.scenario.dt, sim.scenario.robot.d, iterations=n) for n in (1, 5))
+    for f in (ekf, one, five):
+        f.step(u, z)
+    np.testing.assert_allclose(ekf.x, one.x, rtol=0, atol=1e-15)
+    assert np.max(np.abs(five.x - one.x)) > 1e-9  # the passes matter here, so the check above can fail
+    for bad, match in ((0, r"estimator.iterations: must be an integer in \[1, 100\]; got 0"), (2.5, "estimator.iterations"),
+                       (True, "estimator.iterations")):
+        with pytest.raises(ValueError, match=match):
+            sim.set_estimator(iterations=bad)
+        assert sim.ekf.iterations == 1 and sim.scenario.estimator.iterations == 1
+    sim.set_estimator(R=1e-8, iterations=3)
+    assert sim.ekf.iterations == 3 and sim.ekf.R[0, 0] == 1e-8
