@@ -26,16 +26,19 @@ class Actions(Protocol):
     """The requests a browser can make (see :class:`~app.application.App` for each)."""
 
     def set_param(self, **changes) -> object:
-        """Change settings (Q, R, c, eta, rho0, planner, sigma, dropout, paused, show_*)."""
+        """Change settings (Q, R, c, eta, rho0, planner, sigma, dropout, iterations, paused, show_*, link_R, loop)."""
 
-    def paper_values(self) -> None:
-        """Restore Table I."""
+    def paper_preset(self) -> None:
+        """Set what ``continuum-sim --paper`` sets (Table I, one EKF pass, planner paper)."""
 
     def step_once(self) -> None:
         """Pause and advance exactly one tick."""
 
     def reset(self, seed: Optional[int] = None) -> None:
         """Restart at t = 0 with a new random initial estimate."""
+
+    def replay(self) -> None:
+        """Run the scenario again from t = 0 with the same seed, and play."""
 
     def load_scenario(self, name: str) -> bool:
         """Restart with the Scenario menu's entry ``name``."""

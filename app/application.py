@@ -20,6 +20,7 @@ Threads:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import secrets
@@ -33,15 +34,15 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Union
 import numpy as np
 import viser
 
-from continuum import geometry
+from continuum import geometry, metrics
 from continuum.params import ObstacleSpec, Scenario
-from continuum.scenarios import builtin_names, load_scenario
-from continuum.simulation import Simulation
+from continuum.scenarios import builtin_names, load_scenario, paper_preset
+from continuum.simulation import Simulation, Tick
 from continuum.validation import MAX_OBSTACLES  # the Add button refuses more
 
-from . import readouts, screenshots
-from .controls import PAPER_VALUES, Controls, Settings, settings_from_scenario
-from .gui import Gui, build_gui
+from . import readouts, screenshots, session
+from .controls import PAPER_VALUES, SIMULATION_KEYS, Controls, Settings, settings_from_scenario
+from .gui import NUMBER_FIELDS, Gui, build_gui
 from .loop import LoopThread
 from .recording import DEFAULT_MAX_RECORD_S, Recording, check_max_record_s
 from .scene import SceneView
@@ -94,12 +95,20 @@ class App:
     """The browser app around one :class:`~continuum.simulation.Simulation`.
 
     ``App(scenario).start()`` serves it; :meth:`stop` ends it. The action
-    methods (``set_param``, ``paper_values``, ``step_once``, ``reset``,
-    ``load_scenario``, obstacle and target moves, recording: the
+    methods (``set_param``, ``paper_preset``, ``step_once``, ``reset``,
+    ``replay``, ``load_scenario``, obstacle and target moves, recording: the
     :class:`~app.actions.Actions` protocol) are what the GUI callbacks call;
     tests call them too. An App that was never started serves the page but
     does not tick: a test then runs the loop's periods itself, one
     :meth:`iterate` call each.
+
+    The session: the run waits at t = 0 (paused, the scene drawn) until the
+    first browser connects, then plays; at the end of the scenario's duration
+    it pauses with a summary (:class:`continuum.metrics.RunTally`), or with
+    Loop on restarts by itself. Reset, Replay and loading a scenario go back
+    to the scenario as it was loaded (its obstacles numbered 1..M), not to the
+    live-changed one. ``autostart=True`` is the headless behaviour: it plays
+    from the start and runs on past the duration (no summary).
     """
 
     def __init__(
@@ -116,18 +125,31 @@ class App:
         require_token: Optional[bool] = None,
         scenario_files: Optional[Mapping[str, Path]] = None,
         max_record_s: float = DEFAULT_MAX_RECORD_S,
+        autostart: bool = False,
     ):
         """``token`` / ``require_token``: see :class:`~app.security.ConnectionGuard`
         (a token is required, and made up if not given, when ``host`` is not loopback).
         ``scenario_files``: menu name -> scenario file named on the command line.
-        ``max_record_s``: a recording stops and saves itself after this many seconds."""
+        ``max_record_s``: a recording stops and saves itself after this many seconds.
+        ``autostart``: play at once and without end (else wait for the first
+        browser, and pause at the end of the duration); ``paused``: stay paused
+        when the run would start."""
         self.output_dir = Path(output_dir)
         self.max_record_s = check_max_record_s(max_record_s)
         self.scenario_name = scenario.name
         self.scenario_sources, menu_name = _scenario_menu(scenario, scenario_files or {})
         self.sim = Simulation(scenario, seed=seed)
+        self._loaded: Scenario = self.sim.scenario  # what Reset and Replay go back to
         self.dt = float(scenario.dt)
-        self.controls = Controls(settings_from_scenario(scenario, paused=paused))
+        self.autostart = bool(autostart)
+        self._start_paused = bool(paused)
+        self._waiting = not self.autostart  # for the first browser
+        self._arrived = threading.Event()
+        self._ended = False
+        self.runs_ended = 0
+        """Runs that reached the end of their duration (a Loop restart counts too)."""
+        self._tally = metrics.RunTally(self._loaded)
+        self.controls = Controls(settings_from_scenario(scenario, paused=paused or self._waiting))
         self._applied: Settings = self.controls.settings
         self.guard = ConnectionGuard(host, token=token, require_token=require_token)
         self.server = guarded_viser_server(self.guard, host=host, port=port, label="continuum-app", verbose=verbose)
@@ -136,10 +158,12 @@ class App:
         self._next_uid = 0
         self.obstacle_uids: List[int] = []
         self._rebuild_world()
+        self.last_tick: Optional[Tick] = None
+        self._draw_now()
+        self._show_r_warning()
 
         self._handlers = self._command_table()
         self.loop = LoopThread(self.dt, self.iterate, on_error=self._loop_error)
-        self.last_tick = None
         self.ticks = 0
         self.collision_ticks = 0
         self.step_times: deque = deque(maxlen=200)
@@ -155,6 +179,8 @@ class App:
         self.last_recording: List[Path] = []
         self._stopped = threading.Event()
         self._stop_lock = threading.Lock()
+        self._show_session()
+        self.server.on_client_connect(self._on_client_connect)
 
     # ---- life cycle -------------------------------------------------------------
     @property
@@ -208,8 +234,19 @@ class App:
         show_tendons, show_arrows, show_shells. Applied by the loop at its next tick."""
         return self.controls.update(**changes)
 
+    def paper_preset(self) -> None:
+        """Set what ``continuum-sim --paper`` sets
+        (:func:`continuum.scenarios.paper_preset`): Table I's Q, R, c, eta,
+        rho0, the single-pass EKF (iterations 1) and the paper planner; the
+        link of R to sigma is switched off (Table I's R is not sigma^2)."""
+        self.controls.command("paper_preset")
+
+    def replay(self) -> None:
+        """Run the scenario (as loaded) again from t = 0 with the same seed, and play."""
+        self.controls.command("replay")
+
     def paper_values(self) -> None:
-        """Restore Table I: Q 1e-10, R 2.5e-7, c 2, eta 2e-9, rho0 0.065."""
+        """Restore Table I's gains only: Q 1e-10, R 2.5e-7, c 2, eta 2e-9, rho0 0.065."""
         self.controls.update(**PAPER_VALUES)
         for key, value in PAPER_VALUES.items():
             self.gui.sliders[key].set(value)
@@ -219,7 +256,8 @@ class App:
         self.controls.command("step")
 
     def reset(self, seed: Optional[int] = None) -> None:
-        """Restart at t = 0 with a new random initial estimate."""
+        """Restart at t = 0 of the scenario as loaded (its obstacles and target),
+        with the panel's settings and a new random initial estimate."""
         self.controls.command("reset", seed=seed)
 
     def load_scenario(self, name: str) -> bool:
@@ -347,14 +385,17 @@ class App:
         self.scene.reset_trail()
         self._show_obstacles(self.obstacle_uids[0] if self.obstacle_uids else None)
 
-    def _apply_settings(self, s: Settings) -> None:
+    def _apply_settings(self, s: Settings, link: bool = True) -> None:
         """Apply what changed since the last tick. A change the simulation
         refuses is reported once and undone in the controls and the GUI, so
         that it is not tried again every tick (and a NaN, which differs from
-        itself, is never a change)."""
+        itself, is never a change). ``link``: a new sigma moves R along
+        (:meth:`_linked_R`)."""
+        if link:
+            s = self._linked_R(s)
         a, sim = self._applied, self.sim
         groups = (
-            (("Q", "R"), "filter", sim.set_estimator),
+            (("Q", "R", "iterations"), "filter", sim.set_estimator),
             (("c", "eta", "rho0"), "field", sim.set_field),
             (("planner",), "planner", lambda planner: sim.set_planner(planner)),
             (("sigma", "dropout"), "sensor", sim.set_sensor),
@@ -376,15 +417,42 @@ class App:
         if a.paused and not s.paused:
             self.error = None
             self.gui.show_error(None)
+            self._waiting = False  # un-paused by hand: nothing to wait for
         self._applied = s
+        if not (_same(s.R, a.R) and _same(s.sigma, a.sigma)):
+            self._show_r_warning()
+
+    def _linked_R(self, s: Settings) -> Settings:
+        """With "link R to sigma" on, a new sigma (or switching the link on)
+        sets R to sigma^2 (:func:`continuum.metrics.tracker_variance`, kept
+        within the R box's range), in the controls and the panel too."""
+        a = self._applied
+        if not s.link_R or (a.link_R and _same(s.sigma, a.sigma)):
+            return s
+        _, _, _, lo, hi, _ = NUMBER_FIELDS["R"]
+        R = min(max(metrics.tracker_variance(s.sigma), lo), hi)
+        if _same(R, s.R):
+            return s
+        self.controls.update(R=R)
+        self.gui.sliders["R"].set(R)
+        return dataclasses.replace(s, R=R)
+
+    def _show_r_warning(self) -> None:
+        """The Sensor folder's warning when R and sigma^2 differ by more than 10x."""
+        s = self._applied
+        var = metrics.tracker_variance(s.sigma)
+        self.gui.show_r_warning(session.r_warning(s.R, var, metrics.r_mismatch(s.R, s.sigma)))
 
     def _show_refused(self, good: Dict[str, Any]) -> None:
         """Show the values that stay in force after a refused change."""
         for key, value in good.items():
-            if key in self.gui.sliders:
-                self.gui.sliders[key].set(value)
-            elif key == "planner":
-                self.gui.show_planner(str(value))
+            self.gui.show_setting(key, value)
+
+    def _set_paused(self, paused: bool) -> None:
+        """Pause or play from the loop thread (the panel's checkbox follows)."""
+        self.controls.update(paused=paused)
+        self._applied = dataclasses.replace(self._applied, paused=paused)
+        self.gui.show_paused(paused)
 
     def _index(self, uid: int) -> Optional[int]:
         try:
@@ -398,6 +466,9 @@ class App:
         return {
             "step": self._do_step,
             "reset": self._do_reset,
+            "replay": self._do_replay,
+            "first_client": self._do_first_client,
+            "paper_preset": self._do_paper_preset,
             "load_scenario": self._do_load_scenario,
             "add_obstacle": self._do_add_obstacle,
             "remove_obstacle": self._do_remove_obstacle,
@@ -424,15 +495,54 @@ class App:
 
     def _do_reset(self, args: dict) -> bool:
         seed = args.get("seed")
-        self.sim.reset(seed=secrets.randbits(31) if seed is None else seed)
-        self._after_restart()
-        self._status(f"reset: new random initial estimate (seed {self.sim.seed})")
+        self._restart(secrets.randbits(31) if seed is None else seed)
+        self._status(f"reset: the scenario as loaded, new random initial estimate (seed {self.sim.seed})")
         return False
+
+    def _do_replay(self, args: dict) -> bool:
+        self._restart(self.sim.seed)
+        self._set_paused(False)
+        self._status(f"replay: the scenario as loaded, seed {self.sim.seed}")
+        return False
+
+    def _do_first_client(self, args: dict) -> bool:
+        """The first browser has connected: a waiting run plays (unless started paused)."""
+        if self._waiting:
+            self._waiting = False
+            if not self._start_paused:
+                self._set_paused(False)
+            self._status("a browser connected: the run starts")
+            self._show_session()
+        return False
+
+    def _do_paper_preset(self, args: dict) -> bool:
+        preset = settings_from_scenario(paper_preset(self.sim.scenario))
+        changes = {key: getattr(preset, key) for key in ("Q", "R", "c", "eta", "rho0", "planner", "iterations")}
+        s = self.controls.update(**changes, link_R=False)
+        for key, value in (*changes.items(), ("link_R", False)):
+            self.gui.show_setting(key, value)
+        self._apply_settings(s)
+        self._status(
+            "paper preset (as `continuum-sim --paper`): Table I's Q 1e-10 m², R 2.5e-7 m², c 2, eta 2e-9, "
+            "rho0 65 mm, the single-pass EKF (iterations 1), planner `paper`; R no longer linked to sigma"
+        )
+        return False
+
+    def _restart(self, seed: int, keep_summary: bool = False) -> None:
+        """Back to t = 0 of the scenario as loaded (its obstacles, numbered
+        1..M, its target), with the panel's settings and ``seed``."""
+        current = self.controls.settings
+        as_loaded = settings_from_scenario(self._loaded)
+        self.sim.reset(seed=seed, scenario=self._loaded)
+        self._applied = dataclasses.replace(current, **{k: getattr(as_loaded, k) for k in SIMULATION_KEYS})
+        self._apply_settings(current, link=False)
+        self._after_restart(keep_summary)
 
     def _do_load_scenario(self, args: dict) -> bool:
         """Restart with a scenario; its settings replace the GUI's (the view ones and Pause stay)."""
         scenario = args["name"] if isinstance(args["name"], Scenario) else load_scenario(args["name"])
-        self.sim.reset(scenario=scenario)
+        self.sim.reset(seed=secrets.randbits(31), scenario=scenario)
+        self._loaded = self.sim.scenario
         self.scenario_name = scenario.name
         if scenario.dt != self.dt:
             self.dt = float(scenario.dt)
@@ -445,10 +555,13 @@ class App:
             show_tendons=keep.show_tendons,
             show_arrows=keep.show_arrows,
             show_shells=keep.show_shells,
+            link_R=keep.link_R,
+            loop=keep.loop,
         )
         self.controls.replace_settings(s)
         self._applied = s
         self.gui.sync_settings(s)
+        self._show_r_warning()
         self._after_restart()
         self._status(f"loaded scenario **{scenario.name}**")
         return False
@@ -500,12 +613,90 @@ class App:
         self.gui.sync_obstacles(self.obstacle_uids, selected)
         return info
 
-    def _after_restart(self) -> None:
+    def _after_restart(self, keep_summary: bool = False) -> None:
+        """Fresh obstacles (numbered from 1), target, plots and tally; a run
+        the end had paused plays again; the scene shows t = 0 at once."""
+        self._next_uid = 0
+        self.scene.set_obstacles([], [], [])  # new gizmos, not the old ones renumbered
         self._rebuild_world()
         self._history.clear()
         self.collision_ticks = 0
         self.error = None
         self.gui.show_error(None)
+        self._tally = metrics.RunTally(self._loaded)
+        if self._ended:
+            self._ended = False
+            self._set_paused(False)  # that pause was the end's, not the user's
+        if not keep_summary:
+            self.gui.show_summary(None)
+        self._draw_now()
+        self._show_session()
+
+    def _draw_now(self) -> None:
+        """While paused, draw t = 0 at once: the tick the next step will give,
+        stepped on a copy of the simulation (the simulation itself stays at
+        t = 0; running, the next tick draws it anyway)."""
+        if not self._applied.paused:
+            return
+        try:
+            tick = copy.deepcopy(self.sim).step()
+        except Exception:
+            log.exception("could not draw the restarted scene")
+            return
+        self.last_tick = tick
+        with self.server.atomic():
+            self.scene.update(tick, self.obstacle_uids, self.sim.scenario.field.psp, self._applied)
+        self.scene.reset_trail()  # the real first tick adds that point again
+
+    @property
+    def duration(self) -> float:
+        """The scenario's duration, s."""
+        return float(self._loaded.duration)
+
+    def _end_steps(self) -> int:
+        """Ticks of a whole run: duration / dt, as :meth:`continuum.simulation.Simulation.run` steps."""
+        return int(round(self._loaded.duration / self._loaded.dt))
+
+    def _check_end(self) -> None:
+        """At the end of the duration (not with autostart): the summary, then
+        pause, or with Loop a replay."""
+        if self.autostart or self._ended or self.sim.k < self._end_steps():
+            return
+        self.runs_ended += 1
+        loop = self._applied.loop
+        self.gui.show_summary(session.summary_markdown(self._tally.summary(), self.sim.t, self.sim.seed, loop))
+        if len(self._history) >= 2:
+            self.gui.show_plots(*readouts.plot_series(self._history))  # the plots end with the run
+        if loop:
+            self._restart(self.sim.seed, keep_summary=True)
+            self._status(f"loop: run {self.runs_ended + 1} (seed {self.sim.seed})")
+        else:
+            self._ended = True
+            self._set_paused(True)
+            self._status("the run ended: summary above; Replay runs it again")
+        self._show_session()
+
+    def _session_state(self) -> str:
+        if self._waiting and self._applied.paused:
+            return "waiting for the first browser"
+        if self._ended and self._applied.paused:
+            return "ended"
+        if self._applied.paused:
+            return "paused"
+        return "running past the end" if self.sim.k > self._end_steps() else "running"
+
+    def _show_session(self) -> None:
+        sc = self._loaded
+        self.gui.show_session(
+            session.session_markdown(sc.name, sc.description, self.sim.t, sc.duration, self._session_state())
+        )
+
+    def _on_client_connect(self, client) -> None:
+        """viser's callback pool: the first browser to connect starts the run
+        (the loop applies it)."""
+        if not self._arrived.is_set():
+            self._arrived.set()
+            self.controls.command("first_client")
 
     def _new_obstacle_spec(self) -> ObstacleSpec:
         """NEW_OBSTACLE at the first spot clear of the arm and of every obstacle;
@@ -565,10 +756,12 @@ class App:
         self._apply_drags(snap)
         if advance or not self._applied.paused:
             self._tick(snap)
+            self._check_end()
         now = time.monotonic()
         if now - self._last_readout >= READOUT_PERIOD:
             self._last_readout = now
             self.gui.show_readouts(self._readout_text())
+            self._show_session()
 
     def _run_commands(self, commands) -> bool:
         """Run each command, reporting the ones that fail; whether one asked for a tick."""
@@ -613,6 +806,7 @@ class App:
         self.last_tick = tick
         self.ticks += 1
         self.collision_ticks += bool(tick.collision)
+        self._tally.add(tick)
         self._history.append(readouts.history_row(tick))
         with self.server.atomic():
             self.scene.update(tick, self.obstacle_uids, self.sim.scenario.field.psp, snap.settings, snap.dragging)

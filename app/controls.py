@@ -24,6 +24,7 @@ __all__ = [
     "Controls",
     "PAPER_VALUES",
     "settings_from_scenario",
+    "SIMULATION_KEYS",
     "MAX_QUEUED_COMMANDS",
     "COMMANDS_PER_TICK",
 ]
@@ -65,10 +66,20 @@ class Settings:
     planner: str
     sigma: float
     dropout: float
+    iterations: int = 1
+    """Passes of the EKF's measurement update (1: eq. (22))."""
     paused: bool = False
     show_tendons: bool = True
     show_arrows: bool = True
     show_shells: bool = True
+    link_R: bool = True
+    """Keep the filter's R at the tracker's sigma^2 when sigma changes."""
+    loop: bool = False
+    """Restart the run by itself at the end of the scenario's duration."""
+
+
+#: The settings the simulation holds (the rest are the panel's own: view, pause, link, loop).
+SIMULATION_KEYS = ("Q", "R", "c", "eta", "rho0", "planner", "sigma", "dropout", "iterations")
 
 
 def settings_from_scenario(sc: Scenario, paused: bool = False, **view) -> Settings:
@@ -81,6 +92,7 @@ def settings_from_scenario(sc: Scenario, paused: bool = False, **view) -> Settin
         planner=sc.planner,
         sigma=float(sc.sensor.sigma),
         dropout=float(sc.sensor.dropout),
+        iterations=int(sc.estimator.iterations),
         paused=paused,
         **view,
     )

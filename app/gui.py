@@ -66,15 +66,26 @@ class Gui:
     """Handles of the control panel (viser-example style)."""
 
     server: viser.ViserServer
+    session: viser.GuiMarkdownHandle
+    """The scenario's name and description, t / duration, what the run does."""
+    summary: viser.GuiMarkdownHandle
+    """The end-of-run summary (hidden until a run ends)."""
     pause: viser.GuiCheckboxHandle
     step: viser.GuiButtonHandle
     reset: viser.GuiButtonHandle
+    replay: viser.GuiButtonHandle
+    loop: viser.GuiCheckboxHandle
     scenario: viser.GuiDropdownHandle
+    restore: viser.GuiButtonHandle
+    """Loads the selected scenario again (the menu fires only on a change)."""
     planner: viser.GuiDropdownHandle
     sliders: Dict[str, NumberField]
     """The number fields by setting name (Q, R, eta, rho0, c, sigma, dropout)."""
-    paper_values: viser.GuiButtonHandle
+    iterations: viser.GuiNumberHandle
+    paper_preset: viser.GuiButtonHandle
     dropout: NumberField
+    link_R: viser.GuiCheckboxHandle
+    r_warning: viser.GuiMarkdownHandle
     obstacle: viser.GuiDropdownHandle
     motion: viser.GuiButtonGroupHandle
     velocity: VectorField
@@ -102,7 +113,41 @@ class Gui:
             self.sliders[key].set(getattr(settings, key))
         if settings.planner in self.planner.options:
             set_value(self.planner, settings.planner)
+        self.show_iterations(settings.iterations)
+        set_value(self.link_R, bool(settings.link_R))
+        set_value(self.loop, bool(settings.loop))
         set_value(self.pause, bool(settings.paused))
+
+    def show_iterations(self, n: int) -> None:
+        """Show the EKF's passes (a scenario's own value above the box's max widens it)."""
+        n = int(n)
+        if self.iterations.max is not None and n > self.iterations.max:
+            self.iterations.max = n
+        set_value(self.iterations, n)
+
+    def show_setting(self, key: str, value) -> None:
+        """Show a setting's value in force (after a refused change, or one the app made)."""
+        if key in self.sliders:
+            self.sliders[key].set(value)
+        elif key == "planner":
+            self.show_planner(str(value))
+        elif key == "iterations":
+            self.show_iterations(value)
+        elif key in ("link_R", "loop", "paused"):
+            set_value(getattr(self, "pause" if key == "paused" else key), bool(value))
+
+    def show_session(self, text: str) -> None:
+        if self.session.content != text:
+            self.session.content = text
+
+    def show_summary(self, text: Optional[str]) -> None:
+        self.summary.content = text or ""
+        self.summary.visible = bool(text)
+
+    def show_r_warning(self, text: str) -> None:
+        if self.r_warning.content != text:
+            self.r_warning.content = text
+        self.r_warning.visible = bool(text)
 
     def sync_obstacles(self, uids: Sequence[int], selected: Optional[int]) -> None:
         options = tuple(f"obstacle {u}" for u in uids) or ("(none)",)
@@ -188,14 +233,31 @@ def _setter(actions: Actions, key: str) -> Callable[[Any], None]:
 def _run_folder(
     gui: viser.GuiApi, actions: Actions, s: Settings, scenario_names: Sequence[str], current: str
 ) -> Dict[str, Any]:
-    """Run: pause, single step, reset, the Scenario and Planner menus, screenshot, record."""
+    """Run: the session (scenario, t / duration, the end-of-run summary),
+    pause, single step, reset, replay, loop, the Scenario and Planner menus,
+    screenshot, record."""
     with gui.add_folder("Run"):
-        h: Dict[str, Any] = {"error": gui.add_markdown("", visible=False)}
+        h: Dict[str, Any] = {"session": gui.add_markdown("")}
+        h["summary"] = gui.add_markdown("", visible=False)
+        h["error"] = gui.add_markdown("", visible=False)
         h["pause"] = gui.add_checkbox("Pause", initial_value=s.paused)
         h["step"] = gui.add_button("Single step", icon=viser.Icon.PLAYER_TRACK_NEXT)
-        h["reset"] = gui.add_button("Reset (new random estimate)", icon=viser.Icon.REFRESH)
+        h["reset"] = gui.add_button(
+            "Reset (new random estimate)", icon=viser.Icon.REFRESH,
+            hint="back to t = 0 of the scenario as loaded (its obstacles and target), with the panel's settings",
+        )  # fmt: skip
+        h["replay"] = gui.add_button(
+            "Replay", icon=viser.Icon.PLAYER_PLAY, hint="run it again from t = 0 with the same seed, and play"
+        )
+        h["loop"] = gui.add_checkbox(
+            "Loop", initial_value=s.loop, hint="at the end of the scenario's duration, restart by itself"
+        )
         options = tuple(scenario_names) if current in scenario_names else (current, *scenario_names)
         h["scenario"] = gui.add_dropdown("Scenario", options, initial_value=current)
+        h["restore"] = gui.add_button(
+            "Restore scenario", icon=viser.Icon.ARROW_BACK_UP,
+            hint="load the selected scenario again: its settings, obstacles and target, a new random estimate",
+        )  # fmt: skip
         h["planner"] = gui.add_dropdown("Planner", planning.names(), initial_value=s.planner)
         h["screenshot"] = gui.add_button("Screenshot", icon=viser.Icon.CAMERA)
         h["record"] = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red")
@@ -204,7 +266,10 @@ def _run_folder(
     on_checked(h["pause"], _setter(actions, "paused"))
     _on_click(h["step"], actions.step_once)
     _on_click(h["reset"], actions.reset)
+    _on_click(h["replay"], actions.replay)
+    on_checked(h["loop"], _setter(actions, "loop"))
     on_checked(h["scenario"], actions.load_scenario, clients_only=True)  # not when the server shows the loaded one
+    _on_click(h["restore"], lambda: actions.load_scenario(h["scenario"].value))
     on_checked(h["planner"], _setter(actions, "planner"))
 
     @h["screenshot"].on_click
@@ -234,19 +299,39 @@ def _fields(gui: viser.GuiApi, actions: Actions, s: Settings, hints: Mapping[str
     return {key: _field(gui, key, getattr(s, key), _setter(actions, key), hint) for key, hint in hints.items()}
 
 
+#: The EKF iterations box: from 1 (eq. (22), one pass) to this.
+MAX_ITERATIONS_SHOWN = 10
+
+
 def _gains_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, Any]:
-    """Gains (live): Q, R, eta, rho0, c and the Table I button."""
+    """Gains (live): Q, R, eta, rho0, c, the EKF's iterations and the Paper preset button."""
     with gui.add_folder("Gains (live)"):
         sliders = _fields(gui, actions, s, GAIN_HINTS)
-        paper_values = gui.add_button("Paper values (Table I)")
-    _on_click(paper_values, actions.paper_values)
-    return {"sliders": sliders, "paper_values": paper_values}
+        iterations = gui.add_number(
+            "EKF iterations", initial_value=int(s.iterations), min=1, max=max(MAX_ITERATIONS_SHOWN, int(s.iterations)),
+            step=1, hint="passes of the measurement update: 1 is eq. (22) as printed, more re-linearise (IEKF)",
+        )  # fmt: skip
+        paper_preset = gui.add_button(
+            "Paper preset", icon=viser.Icon.BOOK,
+            hint="what continuum-sim --paper runs: Table I's Q, R, c, eta, rho0, the single-pass EKF "
+            "(iterations 1) and the paper planner",
+        )  # fmt: skip
+    on_checked(iterations, lambda n: actions.set_param(iterations=int(n)))
+    _on_click(paper_preset, actions.paper_preset)
+    return {"sliders": sliders, "iterations": iterations, "paper_preset": paper_preset}
 
 
-def _sensor_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, NumberField]:
-    """Sensor: the tracker's noise and dropout."""
+def _sensor_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, Any]:
+    """Sensor: the tracker's noise and dropout, the R-to-sigma link and its warning."""
     with gui.add_folder("Sensor"):
-        return _fields(gui, actions, s, SENSOR_HINTS)
+        fields = _fields(gui, actions, s, SENSOR_HINTS)
+        link_R = gui.add_checkbox(
+            "Link R to sigma²", initial_value=s.link_R,
+            hint="a new sigma sets the filter's R to sigma², so that the filter's model matches the tracker",
+        )  # fmt: skip
+        r_warning = gui.add_markdown("", visible=False)
+    on_checked(link_R, _setter(actions, "link_R"))
+    return {"fields": fields, "link_R": link_R, "r_warning": r_warning}
 
 
 def _obstacles_folder(gui: viser.GuiApi, actions: Actions) -> Dict[str, Any]:
@@ -353,11 +438,13 @@ def build_gui(
     with gui.add_folder("Read-outs"):
         readouts = gui.add_markdown("waiting for the first tick")
     plots = _plots_folder(gui)
+    sliders = {**gains.pop("sliders"), **sensor.pop("fields")}
     return Gui(
         server=server,
-        sliders={**gains["sliders"], **sensor},
-        paper_values=gains["paper_values"],
-        dropout=sensor["dropout"],
+        sliders=sliders,
+        dropout=sliders["dropout"],
+        **gains,
+        **sensor,
         readouts=readouts,
         gate=InputGate.install(server),
         **run,

@@ -1,10 +1,13 @@
 """``continuum-app``: the browser app (also ``python -m app``).
 
     continuum-app [--host 127.0.0.1] [--port 8080] [--token TOKEN] [--scenario NAME|FILE] [--output-dir DIR]
-                  [--record] [--max-record-s 600]
+                  [--record] [--max-record-s 600] [--autostart]
 
 Serves the live estimate/plan loop in viser and prints the URL actually
-served (viser moves to the next free port when the port is taken). Ctrl-C
+served (viser moves to the next free port when the port is taken). The run
+waits at t = 0 until the first browser connects and pauses with a summary at
+the end of the scenario's duration; ``--autostart`` plays at once and without
+end (headless use, recordings). Ctrl-C
 ends it: the loop thread is stopped and joined, a recording in progress is
 saved, the server is stopped. SIGTERM does the same.
 
@@ -56,6 +59,12 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
         help="where screenshots and recordings go (default ./continuum-output)",
     )
     p.add_argument("--paused", action="store_true", help="start paused")
+    p.add_argument(
+        "--autostart",
+        action="store_true",
+        help="play at once, without waiting for a browser, and run on past the scenario's duration "
+        "(no end-of-run pause; for headless use)",
+    )
     p.add_argument("--record", action="store_true", help="start recording at launch")
     p.add_argument(
         "--max-record-s",
@@ -177,6 +186,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             token=args.token,
             scenario_files=scenario_files(args.scenario, scenario.name, builtin_names()),
             max_record_s=max_record_s,
+            autostart=args.autostart,
         )
     except OSError as exc:
         print(f"continuum-app: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)

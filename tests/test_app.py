@@ -53,6 +53,7 @@ def iterate(app, n=1):
 
 
 def new_app(tmp_path, name="obstacle-mid-x", **kw):
+    kw.setdefault("autostart", True)  # plays at once, without end (as before the session)
     return App(load_scenario(name), port=free_port(), output_dir=tmp_path / "out", seed=1, **kw)
 
 
@@ -326,7 +327,7 @@ def test_recording_writes_viser_html_csv_npz(app, tmp_path):
 
 
 def test_stop_saves_a_recording_in_progress(tmp_path):
-    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path)
+    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path, autostart=True)
     a.start()
     ticks_after(a, 2)
     a.start_recording()

@@ -87,7 +87,8 @@ class RawClient:
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path_factory.mktemp("out"), seed=1)
+    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path_factory.mktemp("out"), seed=1,
+            autostart=True)
     a.start()
     yield a
     a.stop()

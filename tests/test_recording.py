@@ -40,7 +40,7 @@ PY = sys.executable
 def make_app(tmp_path, paused=False, **kw) -> App:
     """An app whose loop thread is not started: the test calls iterate()."""
     return App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path / "out", seed=1,
-               paused=paused, **kw)
+               paused=paused, autostart=kw.pop("autostart", True), **kw)
 
 
 @pytest.fixture

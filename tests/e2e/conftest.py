@@ -56,7 +56,7 @@ def app(tmp_path_factory):
     from continuum.scenarios import load_scenario
 
     out = tmp_path_factory.mktemp("app-output")
-    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=out, seed=3)
+    a = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=out, seed=3, autostart=True)
     a.start()
     yield a
     a.stop()
