@@ -1,0 +1,276 @@
+"""The session without a browser: the run waits for the first browser (its
+connect callback is called as viser calls it), ends at its duration with a
+summary, Replay / Loop / Reset / Restore go back to the scenario as loaded,
+the paper preset, the EKF iterations and the R-to-sigma link. The tests
+drive ``App.iterate()`` themselves (the loop thread is never started)."""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+
+import numpy as np
+import pytest
+
+from app import application, session
+from app.application import App
+from app.widgets import set_value
+from continuum import metrics, scenarios
+from continuum.scenarios import load_scenario
+from continuum.simulation import Simulation
+
+DT = 0.025
+DURATION = 0.5  # s: 20 ticks
+STEPS = 20
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def short_scenario(name="obstacle-mid-x", duration=DURATION):
+    sc = load_scenario(name)
+    assert sc.dt == DT
+    return dataclasses.replace(sc, duration=duration)
+
+
+def iterate(app, n=1):
+    for _ in range(n):
+        app.iterate()
+
+
+@pytest.fixture
+def make_app(tmp_path):
+    apps = []
+
+    def make(scenario=None, **kw):
+        a = App(scenario or short_scenario(), port=free_port(), output_dir=tmp_path / "out", seed=1, **kw)
+        apps.append(a)
+        return a
+
+    yield make
+    for a in apps:
+        a.stop()
+
+
+def connect(app):
+    """What viser does when a browser connects: each registered connect callback."""
+    callbacks = [cb for cb in app.server._client_connect_cb if getattr(cb, "__self__", None) is app]
+    assert callbacks, "the app registered no connect callback"
+    for cb in callbacks:
+        cb(object())
+
+
+@pytest.fixture
+def app(make_app):
+    """A session whose first browser has connected and whose first tick ran."""
+    a = make_app()
+    connect(a)
+    iterate(a, 1)
+    assert a.sim.k == 1
+    return a
+
+
+# ---- start ------------------------------------------------------------------------------------------
+
+
+def test_the_run_waits_at_t0_for_the_first_browser_then_plays(make_app):
+    a = make_app()
+    iterate(a, 5)
+    assert a.sim.k == 0 and a.ticks == 0 and a.controls.settings.paused and a.gui.pause.value is True
+    assert "waiting for the first browser" in a.gui.session.content
+    assert "**obstacle-mid-x**: Fig. 8a" in a.gui.session.content and "t = 0.00 s / 0.5 s" in a.gui.session.content
+    # the scene is drawn at t = 0: the estimate (a random x0) is not the truth
+    assert a.last_tick is not None and a.last_tick.k == 0
+    truth = np.asarray(a.scene.truth.vertices)
+    ghost = np.asarray(a.scene.ghost.vertices)
+    assert np.all(np.isfinite(ghost)) and not np.allclose(ghost, truth * 1.0, atol=1e-4)
+    connect(a)
+    iterate(a, 1)
+    assert a.sim.k == 1 and not a.controls.settings.paused and a.gui.pause.value is False
+    connect(a)  # a second browser changes nothing
+    iterate(a, 3)
+    assert a.sim.k == 4 and "running" in a.gui.session.content
+    assert "a browser connected" in a.gui.status.content
+
+
+def test_started_paused_the_first_browser_does_not_play(make_app):
+    a = make_app(paused=True)
+    connect(a)
+    iterate(a, 3)
+    assert a.sim.k == 0 and a.gui.pause.value is True and "paused" in a.gui.session.content
+
+
+def test_autostart_plays_at_once_and_runs_past_the_duration(make_app, monkeypatch):
+    monkeypatch.setattr(application, "READOUT_PERIOD", 0.0)  # the session line at every iteration
+    a = make_app(autostart=True)
+    iterate(a, STEPS + 5)
+    assert a.sim.k == STEPS + 5 and a.runs_ended == 0 and not a.gui.summary.visible
+    assert "running past the end" in a.gui.session.content
+
+
+# ---- the end of the run --------------------------------------------------------------------------
+
+
+def test_the_run_pauses_at_exactly_its_duration_with_a_summary(app):
+    iterate(app, STEPS - 2)
+    assert app.sim.k == STEPS - 1 and not app.gui.summary.visible
+    iterate(app, 1)
+    assert app.sim.k == STEPS and app.sim.t == pytest.approx(DURATION)
+    assert app.controls.settings.paused and app.gui.pause.value is True and app.runs_ended == 1
+    iterate(app, 5)
+    assert app.sim.k == STEPS  # stays there
+    text = app.gui.summary.content
+    assert app.gui.summary.visible and "Run ended at t = 0.50 s" in text and "seed 1" in text
+    assert "ended" in app.gui.session.content
+    # the numbers are the library's summary of the same run, stepped on its own
+    want = metrics.summarize(Simulation(short_scenario(), seed=1).run(), short_scenario(), 0.0)
+    assert f"| min clearance | {1000 * want['min_clearance_m']:.2f} mm |" in text
+    assert f"| tip error to target | {1000 * want['tip_error_final_m']:.2f} mm |" in text
+    assert "| collisions | none |" in text and want["collisions"] == 0
+    settle = want["tip_estimate_settle_s"]
+    assert ("not settled" if settle is None else f"at t = {settle:.2f} s") in text
+
+
+def test_replay_restarts_the_scenario_as_loaded_with_the_same_seed(app):
+    loaded = app.sim.scenario.obstacles
+    first = app.obstacle_uids[0]
+    app.add_obstacle()
+    iterate(app, 1)
+    app.remove_obstacle(first)
+    iterate(app, 1)
+    assert app.obstacle_uids == [2] and app.sim.scenario.obstacles != loaded
+    iterate(app, STEPS)
+    assert app.controls.settings.paused and app.gui.summary.visible
+    x0 = Simulation(short_scenario(), seed=1).ekf.x
+    app.replay()
+    iterate(app, 1)  # restarted and played: its first tick
+    assert app.sim.k == 1 and not app.controls.settings.paused and not app.gui.summary.visible
+    assert app.sim.seed == 1 and app.sim.scenario.obstacles == loaded
+    assert app.obstacle_uids == [1] and set(app.scene.obstacles) == {1}
+    assert tuple(app.gui.obstacle.options) == ("obstacle 1",)
+    np.testing.assert_array_equal(app.last_tick.q_prior, x0)  # the same initial estimate
+
+
+def test_loop_restarts_by_itself(app):
+    app.gui.loop.value = True
+    iterate(app, STEPS - 1)
+    assert app.runs_ended == 1 and app.sim.k == 0 and not app.controls.settings.paused
+    assert app.gui.summary.visible and "Loop restarted it" in app.gui.summary.content
+    iterate(app, STEPS)
+    assert app.runs_ended == 2 and app.sim.k == 0 and app.sim.seed == 1
+
+
+def test_reset_while_paused_redraws_at_once_with_the_scenario_as_loaded(app):
+    t0_truth = np.asarray(app.scene.truth.vertices).copy()
+    iterate(app, 10)
+    app.gui.pause.value = True
+    app.add_obstacle()
+    iterate(app, 2)
+    moved = np.asarray(app.scene.truth.vertices).copy()
+    ghost = np.asarray(app.scene.ghost.vertices).copy()
+    assert not np.allclose(moved, t0_truth)  # the arm moved in 10 ticks
+    app.reset(seed=77)
+    iterate(app, 1)
+    assert app.sim.k == 0 and app.controls.settings.paused and app.sim.seed == 77
+    assert app.last_tick.k == 0
+    np.testing.assert_allclose(app.scene.truth.vertices, t0_truth, atol=1e-12)  # t = 0 drawn, while paused
+    assert not np.allclose(app.scene.ghost.vertices, ghost)  # the new initial estimate
+    assert app.obstacle_uids == [1] and len(app.scene.obstacles) == 1
+    assert "t = 0.00 s" in app.gui.session.content
+
+
+def test_restore_reloads_the_selected_scenario_with_its_settings(app):
+    app.set_param(c=0.7)
+    app.add_obstacle()
+    iterate(app, 2)
+    assert app.sim.planner.field.c == 0.7 and len(app.obstacle_uids) == 2
+    seed = app.sim.seed
+    set_value(app.gui.restore, True)  # what a click does on the server
+    iterate(app, 1)
+    assert app.sim.planner.field.c == load_scenario("obstacle-mid-x").field.c
+    assert app.obstacle_uids == [1] and app.sim.k == 1 and app.sim.seed != seed
+
+
+def test_a_reset_keeps_the_panels_settings(app):
+    app.set_param(c=0.7, planner="paper")
+    iterate(app, 1)
+    app.reset()
+    iterate(app, 1)
+    assert app.sim.planner.field.c == 0.7 and app.sim.planner_mode == "paper"
+    assert app.sim.scenario.obstacles == short_scenario().obstacles
+
+
+# ---- the paper preset, the EKF iterations, R and sigma --------------------------------------------
+
+
+def test_paper_preset_sets_what_the_cli_paper_flag_sets(app):
+    want = scenarios.paper_preset(short_scenario())
+    assert app.sim.ekf.iterations != 1 and app.sim.planner_mode != "paper"  # so that the test can fail
+    app.paper_preset()
+    iterate(app, 1)
+    sim = app.sim
+    assert sim.planner_mode == want.planner == "paper"
+    assert sim.ekf.iterations == want.estimator.iterations == 1 and app.gui.iterations.value == 1
+    np.testing.assert_array_equal(sim.ekf.Q, want.estimator.Q * np.eye(3))
+    np.testing.assert_array_equal(sim.ekf.R, want.estimator.R * np.eye(3))
+    f = sim.planner.field
+    assert (f.c, f.eta, f.rho0) == (want.field.c, want.field.eta, want.field.rho0)
+    assert app.gui.planner.value == "paper" and app.gui.sliders["R"].box.value == "2.5e-07 m²"
+    assert app.gui.link_R.value is False and not app.controls.settings.link_R
+    assert "paper preset" in app.gui.status.content and "iterations 1" in app.gui.status.content
+    # Table I's R is 25 x sigma² of the scenario's tracker: the warning says so
+    assert app.gui.r_warning.visible and "25x" in app.gui.r_warning.content
+
+
+def test_the_ekf_iterations_are_set_in_the_panel_and_checked(app):
+    app.gui.iterations.value = 3
+    iterate(app, 1)
+    assert app.sim.ekf.iterations == 3 and app.sim.scenario.estimator.iterations == 3
+    app.set_param(iterations=0)  # what no box sends, but the library refuses it
+    iterate(app, 1)
+    assert app.sim.ekf.iterations == 3 and app.controls.settings.iterations == 3 and app.gui.iterations.value == 3
+    assert "iterations" in app.gui.status.content
+
+
+def test_link_r_to_sigma(app):
+    assert app.gui.link_R.value is True  # on by default
+    app.gui.sliders["sigma"].commit("0.5 mm")
+    iterate(app, 1)
+    assert app.sim.scenario.sensor.sigma == pytest.approx(5e-4)
+    assert app.sim.ekf.R[0, 0] == pytest.approx(2.5e-7, rel=1e-12)  # (0.5 mm)²
+    assert app.gui.sliders["R"].box.value == "2.5e-07 m²" and not app.gui.r_warning.visible
+    # unlinked, sigma alone moves: R stays and the warning says they disagree
+    app.gui.link_R.value = False
+    app.gui.sliders["sigma"].commit("2 mm")
+    iterate(app, 1)
+    assert app.sim.ekf.R[0, 0] == pytest.approx(2.5e-7, rel=1e-12)
+    assert app.gui.r_warning.visible and "16x below sigma²" in app.gui.r_warning.content
+    # linked again: R follows the sigma now in force
+    app.gui.link_R.value = True
+    iterate(app, 1)
+    assert app.sim.ekf.R[0, 0] == pytest.approx(4e-6, rel=1e-12) and not app.gui.r_warning.visible
+
+
+def test_the_warning_appears_above_ten_times():
+    assert session.r_warning(1e-8, 1e-8, 1.0) == ""
+    assert session.r_warning(9e-8, 1e-8, metrics.r_mismatch(9e-8, 1e-4)) == ""  # 9x: no warning
+    text = session.r_warning(1.1e-7, 1e-8, metrics.r_mismatch(1.1e-7, 1e-4))
+    assert text.startswith("⚠ R = 1.1e-07 m² is 11x sigma² = 1e-08 m²")
+    low = session.r_warning(1e-8, 1e-6, metrics.r_mismatch(1e-8, 1e-3))
+    assert "100x below sigma²" in low and "inconsistent" in low
+
+
+def test_the_warning_in_the_panel_follows_r(app):
+    app.gui.link_R.value = False
+    iterate(app, 1)
+    sigma = app.sim.scenario.sensor.sigma
+    app.gui.sliders["R"].set(20 * sigma**2)
+    app.set_param(R=20 * sigma**2)
+    iterate(app, 1)
+    assert app.gui.r_warning.visible and "20x sigma²" in app.gui.r_warning.content
+    app.set_param(R=5 * sigma**2)
+    iterate(app, 1)
+    assert not app.gui.r_warning.visible
