@@ -68,9 +68,9 @@ def test_the_session_waits_ends_with_a_summary_and_replays(browser, session_app)
         p.wait_until(lambda: app.obstacle_uids == [2], 60, "the removed obstacle")
         seed = app.sim.seed
         ended = app.ticks
-        replay = page.get_by_role("button", name="Replay")
-        replay.scroll_into_view_if_needed(timeout=60_000)
-        replay.click(timeout=120_000)  # generous: a loaded machine re-renders the panel slowly
+        # the button's own click event, sent in the page (a pointer click needs the panel scrolled and
+        # still, which a software-rendered page busy drawing the canvas does not always manage)
+        page.get_by_role("button", name="Replay").dispatch_event("click", timeout=60_000)
         p.wait_until(lambda: app.obstacle_uids == [1] and app.ticks > ended, 60, "the replay")
         assert app.sim.scenario.obstacles == loaded and app.sim.seed == seed
         assert set(app.scene.obstacles) == {1}
