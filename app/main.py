@@ -65,7 +65,9 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
         help="play at once, without waiting for a browser, and run on past the scenario's duration "
         "(no end-of-run pause; for headless use)",
     )
-    p.add_argument("--record", action="store_true", help="start recording at launch")
+    p.add_argument(
+        "--record", action="store_true", help="start recording at launch (headless: with --autostart, or it waits)"
+    )
     p.add_argument(
         "--max-record-s",
         default="600",

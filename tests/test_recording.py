@@ -271,7 +271,7 @@ def test_controls_hand_out_commands_in_order_a_few_per_take():
 def test_sigterm_saves_a_recording_in_progress(tmp_path):
     out = tmp_path / "o"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([PY, "-m", "app", "--host", "127.0.0.1", "--port", str(free_port()), "--record",
+    p = subprocess.Popen([PY, "-m", "app", "--host", "127.0.0.1", "--port", str(free_port()), "--record", "--autostart",
                           "--max-record-s", "120", "--output-dir", str(out)],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
