@@ -14,8 +14,9 @@ import pytest
 
 from app import application, session
 from app.application import App
+from app.scene import GHOST_SCALE, N_POINTS, N_SIDES
 from app.widgets import set_value
-from continuum import metrics, scenarios
+from continuum import metrics, scenarios, viz
 from continuum.scenarios import load_scenario
 from continuum.simulation import Simulation
 
@@ -82,11 +83,17 @@ def test_the_run_waits_at_t0_for_the_first_browser_then_plays(make_app):
     assert a.sim.k == 0 and a.ticks == 0 and a.controls.settings.paused and a.gui.pause.value is True
     assert "waiting for the first browser" in a.gui.session.content
     assert "**obstacle-mid-x**: Fig. 8a" in a.gui.session.content and "t = 0.00 s / 0.5 s" in a.gui.session.content
-    # the scene is drawn at t = 0: the estimate (a random x0) is not the truth
+    # the scene is drawn at t = 0: the ghost shows the estimate (from a random x0), not the start pose
     assert a.last_tick is not None and a.last_tick.k == 0
-    truth = np.asarray(a.scene.truth.vertices)
-    ghost = np.asarray(a.scene.ghost.vertices)
-    assert np.all(np.isfinite(ghost)) and not np.allclose(ghost, truth * 1.0, atol=1e-4)
+    robot = a.sim.scenario.robot
+    q0 = np.asarray(robot.q0, dtype=float)
+
+    def ghost_at(q):
+        return viz.tube_vertices(viz.backbone_points(q, robot.d, N_POINTS), robot.radius * GHOST_SCALE, N_SIDES)
+
+    assert np.max(np.abs(a.last_tick.q_est - q0)) > 1e-5
+    np.testing.assert_allclose(a.scene.ghost.vertices, ghost_at(a.last_tick.q_est), atol=1e-6)
+    assert not np.allclose(a.scene.ghost.vertices, ghost_at(q0), atol=1e-6)
     connect(a)
     iterate(a, 1)
     assert a.sim.k == 1 and not a.controls.settings.paused and a.gui.pause.value is False
