@@ -39,7 +39,7 @@ PY = sys.executable
 def make_app(tmp_path, paused=False, **kw) -> App:
     """An app whose loop thread is not started: the test calls iterate()."""
     return App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path / "out", seed=1,
-               paused=paused, **kw)
+               paused=paused, autostart=kw.pop("autostart", True), **kw)
 
 
 @pytest.fixture
@@ -270,7 +270,7 @@ def test_controls_hand_out_commands_in_order_a_few_per_take():
 def test_sigterm_saves_a_recording_in_progress(tmp_path):
     out = tmp_path / "o"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([PY, "-m", "app", "--host", "127.0.0.1", "--port", str(free_port()), "--record",
+    p = subprocess.Popen([PY, "-m", "app", "--host", "127.0.0.1", "--port", str(free_port()), "--record", "--autostart",
                           "--max-record-s", "120", "--output-dir", str(out)],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
