@@ -356,6 +356,7 @@ def test_a_taken_port_moves_to_the_next_and_reports_it(tmp_path):
 # ---- the command line ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_bad_scenario_is_one_line_and_exit_2(tmp_path):
     r = subprocess.run([PY, "-m", "app", "--scenario", "no-such-scenario", "--output-dir", str(tmp_path)],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)

@@ -72,27 +72,32 @@ def test_none_with_dropout_equals_simulation():
     assert all(g["dropout_steps"] > 0 for g in got)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["obstacle-tip", "obstacle-mid-x", "circle"])
 def test_paper_equals_simulation(name):
     got, _ = check_batch(variant(name, "paper", 6.0, dropout=0.1))
     assert all(g["dropout_steps"] > 0 for g in got)
 
 
+@pytest.mark.slow
 def test_paper_preset_one_pass_update_equals_simulation():
     check_batch(scenarios.paper_preset(variant("obstacle-mid-y", "paper", 8.0)))
 
 
+@pytest.mark.slow
 def test_paper_collides_on_mid_x_and_matches():
     """A run that collides: the collision count and first collision time match exactly."""
     got, refs = check_batch(variant("obstacle-mid-x", "paper", 10.0), seeds=(0, 1))
     assert all(r["collisions"] > 0 for r in refs)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("planner", ["none", "paper"])
 def test_several_obstacles_equal_simulation(planner):
     check_batch(several_obstacles(planner, 6.0))
 
 
+@pytest.mark.slow
 def test_mixed_parameters_in_one_batch():
     """Runs with different gains, noise and covariances share a batch."""
     base = variant("obstacle-tip", "paper", 5.0, dropout=0.05)

@@ -204,6 +204,7 @@ def test_out_that_is_a_file_is_refused(tmp_path):
     assert existing.read_text() == "mine"
 
 
+@pytest.mark.slow
 def test_out_into_a_foreign_non_empty_directory_needs_overwrite(tmp_path):
     mine = tmp_path / "notes.txt"
     mine.write_text("keep")
@@ -231,6 +232,7 @@ def test_a_hidden_file_makes_a_directory_non_empty(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [".git"]
 
 
+@pytest.mark.slow
 def test_out_rewrites_its_own_earlier_output(tmp_path):
     out_dir = tmp_path / "run"
     status, _, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(out_dir), "--json")
@@ -242,6 +244,7 @@ def test_out_rewrites_its_own_earlier_output(tmp_path):
     assert json.loads((out_dir / "summary.json").read_text())["steps"] == 8
 
 
+@pytest.mark.slow
 def test_out_into_an_existing_empty_directory(tmp_path):
     status, _, err = run_cli("run", "zero-input", "--duration", "0.1", "--out", str(tmp_path), "--json")
     assert status == 0, err

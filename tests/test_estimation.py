@@ -186,6 +186,7 @@ def zero_input_settle_times(seeds, **estimator):
     return np.array(tip_settle), np.array(state_settle)
 
 
+@pytest.mark.slow
 def test_zero_input_settles_around_one_second():
     """Fig. 5: the paper reports the state and tip estimates reach the truth
     'around t = 1 s' from a random initial estimate (x0 ~ N(q0, P0 = 1e-4 I)).

@@ -433,6 +433,7 @@ def test_safe_clears_a_head_on_crossing_that_the_round_hull_did_not():
 # closed loop
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(OBSTACLE_SCENARIOS))
 def test_safe_has_no_collision_in_the_obstacle_scenarios(name):
     r = run_summary(obstacle_scenario(name), seed=0)
@@ -451,6 +452,7 @@ def test_safe_has_no_collision_in_the_obstacle_scenarios(name):
         ("obstacle-mid-y", (120, 160), (-0.018, -0.015)),
     ],
 )
+@pytest.mark.slow
 def test_paper_planner_collides_in_every_obstacle_scenario(name, ticks_range, clearance_range):
     """Documents the printed planner's measured failure (the README quotes it)."""
     r = run_summary(obstacle_scenario(name, planner="paper"), seed=0)
@@ -488,6 +490,7 @@ def test_crossings_are_reproducible_and_within_their_ranges():
         assert sc.target.position == crossings.CROSSING_TARGET
 
 
+@pytest.mark.slow
 def test_crossing_offsets_and_feasibility():
     base = crossings.Crossing(xi=0.6, heading=0.3, offset=0.01, side=1, speed=0.008)
     sc = crossings.crossing_scenario(base)

@@ -89,6 +89,7 @@ def test_max_record_s_must_be_positive_and_finite(bad, tmp_path, capsys):
         check_max_record_s(bad)
 
 
+@pytest.mark.slow
 def test_the_panel_shows_duration_and_size(tmp_path):
     app = make_app(tmp_path)
     try:
@@ -117,6 +118,7 @@ def sim_ticks(n: int, add_at=()):
     return ticks
 
 
+@pytest.mark.slow
 def test_the_time_series_goes_to_disk_as_ticks_arrive(server, tmp_path, monkeypatch):
     monkeypatch.setattr(rec_mod, "SCENE_PART_S", 1.0)  # parts of 40 ticks
     ticks = sim_ticks(5 * CHUNK_TICKS + 7, add_at=(CHUNK_TICKS + 3, 3 * CHUNK_TICKS))
@@ -186,6 +188,7 @@ def body_clearance(q, d, body_radius, center, radius):
     return np.min(np.linalg.norm(pts - center, axis=1)) - body_radius - radius
 
 
+@pytest.mark.slow
 def test_at_most_64_obstacles_each_placed_clear_of_the_others_and_the_arm(tmp_path):
     app = make_app(tmp_path, paused=True)  # nothing moves while they are added
     try:
@@ -267,6 +270,7 @@ def test_controls_hand_out_commands_in_order_a_few_per_take():
 # ---- SIGTERM while recording ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sigterm_saves_a_recording_in_progress(tmp_path):
     out = tmp_path / "o"
     env = dict(os.environ, PYTHONUNBUFFERED="1")

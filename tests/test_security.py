@@ -229,6 +229,7 @@ def test_token_mode_admits_the_tokened_url_and_its_cookie(token_app):
     assert state == "open"
 
 
+@pytest.mark.slow
 def test_cli_token_is_printed_in_the_url(tmp_path):
     port = free_port()
     p = subprocess.Popen([sys.executable, "-m", "app", "--port", str(port), "--token", "my-secret-token",

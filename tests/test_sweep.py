@@ -147,6 +147,7 @@ def test_out_is_required(scenario_file):
 # ---- results ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_rows_equal_single_runs(scenario_file, tmp_path):
     """Every row of a sweep (2 eta x 2 planners x 2 seeds, two obstacles, dropout) equals
     Simulation + summarize of that scenario and seed; --workers 2 gives the same rows."""
@@ -190,6 +191,7 @@ def test_rows_equal_single_runs(scenario_file, tmp_path):
     assert read_csv(out2 / "summary.csv") == read_csv(out_dir / "summary.csv")
 
 
+@pytest.mark.slow
 def test_summary_and_pictures(scenario_file, tmp_path):
     out_dir = tmp_path / "out"
     status, _, err = run_cli(scenario_file, "--grid", "field.eta=1e-9,1e-7", "--grid", "field.rho0=0.03,0.065",
@@ -213,6 +215,7 @@ def test_summary_and_pictures(scenario_file, tmp_path):
     assert (one / "worst_clearance.png").exists()
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_keeps_rows_and_resume_finishes_it(scenario_file, tmp_path, monkeypatch):
     argv = [scenario_file, "--grid", "field.eta=1e-9,1e-8,1e-7", "--seeds", "2", "--chunk", "2"]
     full = tmp_path / "full"
@@ -262,6 +265,7 @@ def test_resume_needs_the_same_sweep(scenario_file, tmp_path):
     assert status == 2 and "holds no sweep to resume" in err
 
 
+@pytest.mark.slow
 def test_crossings_rows_equal_single_runs(tmp_path):
     """--crossings 2: the built-in obstacle scenario's obstacles replaced by the
     same feasible random crossings continuum.crossings draws, each with its seed."""
@@ -281,6 +285,7 @@ def test_crossings_rows_equal_single_runs(tmp_path):
         assert abs(float(row["max_tip_deviation_m"]) - ref["max_tip_deviation_m"]) <= 1e-9
 
 
+@pytest.mark.slow
 def test_dask_backend_gives_the_local_rows(scenario_file, tmp_path, monkeypatch):
     """--backend dask on a LocalCluster of two workers (threads in this process
     here) writes the rows of the local backend."""
@@ -302,6 +307,7 @@ def test_dask_backend_gives_the_local_rows(scenario_file, tmp_path, monkeypatch)
     assert "Dask dashboard at http" in err
 
 
+@pytest.mark.slow
 def test_all_crossings_keeps_the_infeasible_ones(tmp_path):
     out_dir = tmp_path / "out"
     status, _, err = run_cli("obstacle-tip", "--crossings", "1", "--crossing-seed", "1", "--all-crossings",

@@ -460,6 +460,7 @@ def _assert_twins(a: Simulation, b: Simulation, steps: int = 5) -> None:
         np.testing.assert_array_equal(x.obstacle_positions, y.obstacle_positions)
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(call=st.sampled_from(_CALLS), bad=_BAD)
 def test_a_bad_value_raises_value_error_and_changes_nothing(running, call, bad):
