@@ -31,6 +31,12 @@ class Actions(Protocol):
     def paper_values(self) -> None:
         """Restore Table I."""
 
+    def toggle_pause(self) -> None:
+        """Pause if running, run if paused (the space key)."""
+
+    def camera_preset(self, client: viser.ClientHandle, key: str) -> None:
+        """Set ``client``'s camera to a preset (a value of :data:`app.scene.PRESETS`)."""
+
     def step_once(self) -> None:
         """Pause and advance exactly one tick."""
 

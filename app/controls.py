@@ -69,6 +69,8 @@ class Settings:
     show_tendons: bool = True
     show_arrows: bool = True
     show_shells: bool = True
+    clean_screenshots: bool = True
+    """Hide the gizmos while a screenshot renders."""
 
 
 def settings_from_scenario(sc: Scenario, paused: bool = False, **view) -> Settings:
