@@ -359,7 +359,7 @@ def _view_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, 
     return {**boxes, "presets": presets, "legend": legend, "keys": keys}
 
 
-def _shortcuts(gui: viser.GuiApi, actions: Actions) -> Dict[str, Any]:
+def _shortcuts(gui: viser.GuiApi, actions: Actions) -> Dict[Any, Any]:
     """The keyboard shortcuts of :data:`SHORTCUTS`, as viser commands with hotkeys
     (also in viser's command palette, Ctrl/Cmd+K)."""
     handles = {key: gui.add_command(what.capitalize(), hotkey=key) for key, (what, _) in SHORTCUTS.items()}

@@ -7,9 +7,11 @@ Names follow viser's examples: ``/robot/truth``, ``/robot/estimate``,
 drawn over whatever hides the obstacle). The gizmos that move the target and
 the obstacles live apart, under ``/gizmos``, so that a screenshot can hide
 them all at once (:meth:`SceneView.gizmos_hidden`) and leave the objects.
-Geometry comes from :mod:`continuum.viz`; the update only assigns properties, and viser sends only the ones whose value changed.
-All methods except the gizmo callbacks run on the loop thread; the gizmo
-callbacks only call an :class:`~app.actions.Actions`.
+Geometry comes from :mod:`continuum.viz`; the update only assigns
+properties, and viser sends only the ones whose value changed. All methods
+run on the loop thread except the gizmo and camera callbacks (which only call
+an :class:`~app.actions.Actions` or set one browser's camera) and
+:meth:`SceneView.gizmos_hidden` (a screenshot thread).
 """
 
 from __future__ import annotations
