@@ -141,7 +141,7 @@ def test_screenshots_hide_the_gizmos_during_the_render_and_restore_them(app, mon
 
 def test_camera_presets_set_the_clients_camera(app):
     client = FakeClient()
-    for label, key in scene_mod.PRESETS.items():
+    for key in scene_mod.PRESETS.values():
         app.camera_preset(client, key)
         want = app.scene.presets["approach" if key == "follow" else key]
         np.testing.assert_allclose(client.camera.position, want[0])
