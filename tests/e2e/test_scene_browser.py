@@ -27,16 +27,18 @@ def test_a_screenshot_without_gizmos_differs_from_one_with_them(page, app):
     k = app.ticks
     page.wait(1.0)
     assert app.ticks <= k + 1  # paused: the scene stands still between the shots
-    clean = pixels(app.screenshot(page.client, timeout=90))
-    clean_again = pixels(app.screenshot(page.client, timeout=90))
+    app.screenshot(page.client, timeout=90)  # a first render (a software renderer warms up)
     app.set_param(clean_screenshots=False)
     try:
         with_gizmos = pixels(app.screenshot(page.client, timeout=90))
+        with_again = pixels(app.screenshot(page.client, timeout=90))
+        app.set_param(clean_screenshots=True)
+        clean = pixels(app.screenshot(page.client, timeout=90))
     finally:
         app.set_param(clean_screenshots=True, paused=False)
     assert app.scene.gizmos.visible  # restored after the renders
-    same, differ = changed(clean, clean_again), changed(clean, with_gizmos)
-    print(f"\npixels changed: clean vs clean {same}, clean vs with gizmos {differ} of {clean[..., 0].size}")
+    same, differ = changed(with_gizmos, with_again), changed(clean, with_gizmos)
+    print(f"\npixels changed: with vs with {same}, clean vs with gizmos {differ} of {clean[..., 0].size}")
     assert differ > 200 and differ > 5 * same
 
 
