@@ -355,8 +355,9 @@ def frame_points(points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margi
     margin * R / sin(fov / 2), R the largest |p - c|, so that the sphere of
     radius R about c (and so every point) lies inside the cone of half-angle
     fov / 2 (``fov``: the smaller field of view of the image, rad).
-    Returns (position, look_at, up), each (3,); ``up`` is made perpendicular
-    to ``direction`` (ValueError if they are parallel)."""
+    Returns (position, look_at, up), each (3,); ``up`` is the given one,
+    normalised (a world up the orbit keeps; ValueError if it is parallel to
+    ``direction``)."""
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     if len(pts) == 0 or not np.all(np.isfinite(pts)):
         raise ValueError(f"points must be a non-empty finite (K, 3) array; got shape {pts.shape}")
@@ -367,10 +368,8 @@ def frame_points(points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margi
         raise ValueError(f"margin must be at least 1; got {margin!r}")
     view = _unit(direction, "direction")
     u = _unit(up, "up")
-    u = u - np.dot(u, view) * view
-    if np.linalg.norm(u) < 1e-6:
+    if np.linalg.norm(np.cross(u, view)) < 1e-6:
         raise ValueError("up must not be parallel to direction")
-    u = u / np.linalg.norm(u)
     center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     radius = max(float(np.max(np.linalg.norm(pts - center, axis=1))), 1e-3)
     distance = float(margin) * radius / math.sin(0.5 * f)

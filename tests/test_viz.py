@@ -256,7 +256,7 @@ def test_camera_presets_frame_the_whole_scenario():
         view = (look - pos) / np.linalg.norm(look - pos)
         v = pts - pos
         assert np.all(v @ view / np.linalg.norm(v, axis=1) >= np.cos(0.48) - 1e-9), name
-        assert abs(np.dot(up, view)) < 1e-9
+        assert np.linalg.norm(np.cross(up, view)) > 0.5  # a usable up, not along the view
     # "path" looks along the obstacle's travel (+y for mid-y)
     pos, look, _ = presets["path"]
     travel = path[-1] - path[0]
