@@ -649,6 +649,8 @@ class App:
             rate, 1 / self.dt, _mean_ms(self.step_times), _mean_ms(self.scene_times), 1000 * worst, late
         )
         head = readouts.header(self.scenario_name, self._applied.planner, self._applied.paused)
+        flag = readouts.collision_flag(self.last_tick, self.obstacle_uids)
+        head = f"{flag}\n\n{head}" if flag else head
         rec = self._recording
         return readouts.readout_markdown(
             head,

@@ -12,8 +12,8 @@ import threading
 import numpy as np
 import pytest
 
+from app import readouts, screenshots
 from app import scene as scene_mod
-from app import screenshots
 from app.application import App
 from app.gui import SHORTCUTS
 from continuum import viz
@@ -80,6 +80,8 @@ def test_a_body_point_inside_an_obstacle_turns_those_rings_red(app):
     assert len(faces) > 0 and set(np.unique(faces // scene_mod.N_SIDES)) <= set(
         np.flatnonzero(rings | np.roll(rings, 1) | np.roll(rings, -1))
     )
+    assert readouts.collision_flag(tick, app.obstacle_uids) == f"🟥 **COLLISION**: obstacle {uid} touches the body"
+    assert app._readout_text().startswith("🟥 **COLLISION**")
     node = app.scene.obstacles[uid]
     assert tuple(node["sphere"].color) == scene_mod.OBSTACLE_HIT
     assert "HIT" in node["xray"].text
@@ -87,6 +89,7 @@ def test_a_body_point_inside_an_obstacle_turns_those_rings_red(app):
     app.move_obstacle(uid, (0.1, 0.0, 0.05))
     app.iterate()
     assert not app.scene.contact.visible and "HIT" not in node["xray"].text
+    assert readouts.collision_flag(app.last_tick, app.obstacle_uids) == ""
 
 
 def test_gizmos_are_smaller_than_what_they_move_and_the_target_only_translates(app):
