@@ -371,10 +371,11 @@ class SceneView:
 
     # ---- screenshots ------------------------------------------------------------------
     @contextlib.contextmanager
-    def gizmos_hidden(self, settle: float = RENDER_SETTLE) -> Iterator[None]:
+    def gizmos_hidden(self, settle: Optional[float] = None) -> Iterator[None]:
         """Hide every gizmo (for all browsers) inside the ``with`` block, waiting
-        ``settle`` s for the browsers to apply it; shown again when the last of
-        the overlapping blocks ends."""
+        ``settle`` s (default RENDER_SETTLE) for the browsers to apply it; shown
+        again when the last of the overlapping blocks ends."""
+        settle = RENDER_SETTLE if settle is None else settle
         with self._hide_lock:
             self._hidden += 1
             self.gizmos.visible = False
