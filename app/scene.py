@@ -295,9 +295,10 @@ class SceneView:
                 scale=self.rho0,
             )
             # drawn over the tube when the obstacle is behind it (labels need no depth test)
+            # (above the sphere, off its gizmo, which it would otherwise cover)
             xray = scene.add_label(
-                f"/obstacles/{uid}/xray", f"obstacle {uid}", depth_test=False, anchor="center-center",
-                font_screen_scale=0.8,
+                f"/obstacles/{uid}/xray", f"obstacle {uid}", depth_test=False, anchor="bottom-center",
+                font_screen_scale=0.8, position=(0.0, 0.0, 1.2 * float(r)),
             )  # fmt: skip
             gizmo = scene.add_transform_controls(
                 f"/gizmos/obstacles/{uid}",
