@@ -469,7 +469,7 @@ def _view_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, 
     with gui.add_folder("View", expand_by_default=False):
         boxes = {key: gui.add_checkbox(label, initial_value=getattr(s, key)) for key, label in VIEW_CHECKBOXES.items()}
         presets = {
-            label: gui.add_button(label, icon=viser.Icon.CAMERA, hint=f"move this browser's camera: {label.lower()} view")
+            label: gui.add_button(label, icon=viser.Icon.CAMERA, hint=f"this browser's camera: {label.lower()}")
             for label in PRESETS
         }
         legend = gui.add_html(legend_html())
