@@ -278,12 +278,16 @@ def _setter(actions: Actions, key: str) -> Callable[[Any], None]:
     return set_param
 
 
+#: The order of the folder with the Scenario and Planner menus and the capture buttons: after the tabs.
+CAPTURE_FOLDER_ORDER = 1e6
+
+
 def _run_folder(
     gui: viser.GuiApi, actions: Actions, s: Settings, scenario_names: Sequence[str], current: str
 ) -> Dict[str, Any]:
     """Run: the session (scenario, t / duration, the end-of-run summary),
-    pause, single step, reset, replay, loop, the Scenario and Planner menus,
-    screenshot, record."""
+    pause, single step, reset, replay, loop; and, in a folder placed after the
+    tabs, the Scenario and Planner menus, screenshot, record."""
     with gui.add_folder("Run"):
         h: Dict[str, Any] = {"session": gui.add_markdown("")}
         h["summary"] = gui.add_markdown("", visible=False)
@@ -300,6 +304,9 @@ def _run_folder(
         h["loop"] = gui.add_checkbox(
             "Loop", initial_value=s.loop, hint="at the end of the scenario's duration, restart by itself"
         )
+    # the menus and capture buttons go below the tabs (a high order), so that at 1280 x 720 the run
+    # controls, the key read-outs and the gains fit above the fold
+    with gui.add_folder("Scenario, planner, capture", order=CAPTURE_FOLDER_ORDER):
         options = tuple(scenario_names) if current in scenario_names else (current, *scenario_names)
         h["scenario"] = gui.add_dropdown("Scenario", options, initial_value=current)
         h["restore"] = gui.add_button(

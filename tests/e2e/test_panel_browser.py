@@ -54,7 +54,7 @@ def test_run_buttons_and_gains_fit_a_laptop_screen(laptop, app):
 
 
 def test_the_player_page_opens_from_a_file_and_its_cursor_follows(browser, tmp_path):
-    app = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path, seed=2)
+    app = App(load_scenario("obstacle-mid-x"), port=free_port(), output_dir=tmp_path, seed=2, autostart=True)
     try:
         app.start_recording()
         for _ in range(80):  # 2 s of scene, on this thread (the app's loop is not started)
@@ -76,7 +76,7 @@ def test_the_player_page_opens_from_a_file_and_its_cursor_follows(browser, tmp_p
         paths = page.eval_on_selector_all("#plot-tendons path.series", "ps => ps.map(p => p.getAttribute('d').length)")
         assert len(paths) == 3 and all(n > 100 for n in paths)  # three drawn tendon lines
         legend = page.locator("#continuum-panel .legend li").all_inner_texts()
-        assert "true arm" in legend and "tendon 1" in legend
+        assert "true body" in legend and "tendon 1" in legend
         # the player plays at once: its slider moves, and the cursor with it
         page.wait_for_function("window.continuumCursor && window.continuumCursor.moves >= 3", timeout=90_000)
         xs = set()
