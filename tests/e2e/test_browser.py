@@ -61,12 +61,21 @@ def test_page_loads_and_the_canvas_renders(page):
     assert canvas.is_visible()
     # a page screenshot clipped to the canvas: an element screenshot waits for the element to be
     # "stable", which a canvas redrawn 40 times a second on a loaded machine may never be
-    shot = page.page.screenshot(clip=canvas.bounding_box(), timeout=120_000)
+    def blue_share(shot: bytes) -> float:
+        im = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB")).astype(int)
+        return float(((im[..., 2] > im[..., 0] + 30) & (im[..., 2] < 230)).mean())  # the true tube's blue
+
+    # a software renderer on a loaded machine may still be drawing: take shots until the tube shows
+    # (a deadline, not a timing)
+    end = time.monotonic() + 120
+    while True:
+        shot = page.page.screenshot(clip=canvas.bounding_box(), timeout=120_000)
+        if blue_share(shot) > 0.005 or time.monotonic() > end:
+            break
+        page.wait(1.0)
     # the grid, the arm, the ghost, the target and the obstacle: well above a blank canvas
     assert nonblank(shot) > 0.03
-    im = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB")).astype(int)
-    blue = (im[..., 2] > im[..., 0] + 30) & (im[..., 2] < 230)  # the true tube's blue
-    assert blue.mean() > 0.005
+    assert blue_share(shot) > 0.005
 
 
 def tick_frames(page, start: int = 0) -> int:

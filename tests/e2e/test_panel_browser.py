@@ -68,15 +68,16 @@ def test_the_player_page_opens_from_a_file_and_its_cursor_follows(browser, tmp_p
     finally:
         app.stop()
     page = browser.new_page(viewport=LAPTOP)
+    page.set_default_timeout(120_000)  # a deadline: the self-contained player is large, a loaded machine slow
     try:
-        page.goto(html.as_uri())
+        page.goto(html.as_uri(), timeout=120_000)
         page.wait_for_selector("canvas", timeout=120_000)
         for plot in ("#plot-tip-error", "#plot-clearance", "#plot-tendons"):
             page.wait_for_selector(plot, timeout=60_000)
         paths = page.eval_on_selector_all("#plot-tendons path.series", "ps => ps.map(p => p.getAttribute('d').length)")
         assert len(paths) == 3 and all(n > 100 for n in paths)  # three drawn tendon lines
         legend = page.locator("#continuum-panel .legend li").all_inner_texts()
-        assert "true body" in legend and "tendon 1" in legend
+        assert "true arm" in legend and "tendon 1" in legend
         # the player plays at once: its slider moves, and the cursor with it
         page.wait_for_function("window.continuumCursor && window.continuumCursor.moves >= 3", timeout=90_000)
         xs = set()
