@@ -1,14 +1,16 @@
 """Distances between the arm's body (a tube around the backbone arc) and spheres.
 
 The body is the set of points within ``radius`` of the backbone p(q, xi),
-xi in [0, 1]; an obstacle is a sphere. Their clearance is
+xi in [0, N] for N segments (one tube through every segment); an obstacle is a
+sphere. Their clearance is
 
     h = min over xi of |p(q, xi) - c| - r_body - r_obstacle,
 
 negative when they intersect. The minimum over the continuous backbone is
 found by sampling, then refining the best sample with a parabola through its
 neighbours (the squared distance along an arc is smooth and nearly quadratic
-near its minimum), then re-evaluating there.
+near its minimum, and the backbone is smooth across the junctions of
+segments), then re-evaluating there.
 """
 
 from __future__ import annotations
@@ -20,20 +22,23 @@ from .params import DEFAULT_D
 
 __all__ = ["closest_points", "clearances", "first_clear_position", "ring_points", "DEFAULT_SAMPLES"]
 
-#: Samples along the backbone for the coarse search (spacing ell/32).
+#: Samples along each segment's backbone for the coarse search (spacing ell/32).
 DEFAULT_SAMPLES = 33
 
 
 def closest_points(q, centers, d=DEFAULT_D, samples: int = DEFAULT_SAMPLES):
     """For each sphere centre, the backbone parameter xi* closest to it.
 
-    q : (3,) tendon lengths. centers : (M, 3). Returns (xi_star (M,),
-    points (M, 3) = p(q, xi_star), distance (M,) = |p - centre|).
+    q : (3N,) tendon lengths of N segments. centers : (M, 3). ``samples``
+    per segment. Returns (xi_star (M,) in [0, N], points (M, 3) =
+    p(q, xi_star), distance (M,) = |p - centre|).
     """
+    n = kinematics.segment_count(q)
     centers = np.asarray(centers, dtype=float).reshape(-1, 3)
     if centers.shape[0] == 0:
         return np.zeros(0), np.zeros((0, 3)), np.zeros(0)
-    xi = np.linspace(0.0, 1.0, samples)
+    samples = (int(samples) - 1) * n + 1
+    xi = np.linspace(0.0, float(n), samples)
     pts = kinematics.position(q, xi, d)  # (N, 3)
     d2 = np.sum((pts[None, :, :] - centers[:, None, :]) ** 2, axis=-1)  # (M, N)
     k = np.argmin(d2, axis=1)
@@ -45,7 +50,7 @@ def closest_points(q, centers, d=DEFAULT_D, samples: int = DEFAULT_SAMPLES):
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
     h = xi[1] - xi[0]
-    xi_star = np.clip(xi[km] + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
+    xi_star = np.clip(xi[km] + np.clip(offset, -1.0, 1.0) * h, 0.0, float(n))
     p_star = kinematics.position(q, xi_star, d)
     dist_star = np.linalg.norm(p_star - centers, axis=-1)
     # keep the refined point only where it is no worse than the best sample

@@ -23,14 +23,29 @@ squared) the position of eq. (1)/(5) is
 and both f's are entire functions of t (series below a small threshold), so
 p, its Jacobian and the frames are exact and finite at and near straight.
 
-Shapes: q is (..., 3) (typically (3,) or (B, 3)); xi is a float or (N,).
-Outputs carry the leading axes of q, then N (when xi is an array), then the
-point/matrix axes: position(q(B,3), xi(N,)) is (B, N, 3).
+Several segments. q (..., 3N) holds each segment's own three tendon lengths,
+base segment first; d is one float (every segment) or a sequence of N. Segment
+k's base frame is the twist-free end frame of segment k-1 (``transform(...,
+twist_free=True)``: Rz(phi) Ry(kappa s) Rz(-phi) and the end point), and inside
+its own frame each segment is the single segment above. Tendon lengths are
+local to their segment: a tendon of segment 2 is not lengthened by the bending
+of segment 1 (a modelling choice; routing coupling is not modelled). xi runs
+over [0, N]: segment k = min(floor(xi), N - 1) at local parameter xi - k, so xi
+= N is the tip and integer xi are the junctions. The twist-free end rotation
+is exp([r]x) with the rotation vector r = (-b, a, 0), linear in q, which gives
+the Jacobian of every point in closed form (:func:`jacobian`).
+
+Shapes: q is (..., 3N) (typically (3N,) or (B, 3N)); xi is a float or (K,).
+Outputs carry the leading axes of q, then K (when xi is an array), then the
+point/matrix axes: position(q(B,3N), xi(K,)) is (B, K, 3) and
+jacobian(q(B,3N), xi(K,)) is (B, K, 3, 3N). With N = 1 every function gives
+exactly the single-segment results.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Tuple
 
 import numpy as np
 
@@ -46,7 +61,14 @@ __all__ = [
     "jacobian",
     "observability",
     "bend_coordinates",
+    "segment_count",
+    "segment_ends",
+    "locate",
+    "MAX_SEGMENTS",
 ]
+
+#: Most segments a q may hold (three tendon lengths each).
+MAX_SEGMENTS = 8
 
 #: Angle of each tendon around the backbone, rad (90 deg + (i-1)*120 deg).
 TENDON_ANGLES = np.deg2rad([90.0, 210.0, 330.0])
@@ -62,6 +84,7 @@ _SERIES_T = 0.05
 
 
 def _as_q(q) -> np.ndarray:
+    """One segment's tendon lengths, (..., 3)."""
     q = np.asarray(q, dtype=float)
     if q.ndim < 1 or q.shape[-1] != 3:
         raise ValueError(f"q must have shape (3,) or (B, 3) (tendon lengths l1, l2, l3); got shape {q.shape}")
@@ -70,21 +93,74 @@ def _as_q(q) -> np.ndarray:
     return q
 
 
-def _as_xi(xi) -> np.ndarray:
+def _as_q_segments(q) -> np.ndarray:
+    """Tendon lengths of N segments, (..., 3N), base segment first."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim < 1 or q.shape[-1] % 3 != 0 or not (3 <= q.shape[-1] <= 3 * MAX_SEGMENTS):
+        raise ValueError(
+            f"q must have shape (3,) or (B, 3) for one segment, (3N,) or (B, 3N) for N <= {MAX_SEGMENTS} "
+            f"segments (three tendon lengths each, base segment first); got shape {q.shape}"
+        )
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f"q must be finite; got {q}")
+    return q
+
+
+def _as_xi(xi, n: int = 1) -> np.ndarray:
     xi = np.asarray(xi, dtype=float)
     if xi.ndim > 1:
-        raise ValueError(f"xi must be a float or a 1-D array (N,); got shape {xi.shape}")
+        raise ValueError(f"xi must be a float or a 1-D array (K,); got shape {xi.shape}")
     # min/max are NaN for a NaN entry, and NaN fails both comparisons
-    if xi.size and not (xi.min() >= 0.0 and xi.max() <= 1.0):
-        raise ValueError(f"xi must lie in [0, 1] (0 = base, 1 = tip); got {xi}")
+    if xi.size and not (xi.min() >= 0.0 and xi.max() <= float(n)):
+        if n == 1:
+            raise ValueError(f"xi must lie in [0, 1] (0 = base, 1 = tip); got {xi}")
+        raise ValueError(f"xi must lie in [0, {n}] (0 = base, {n} = tip of {n} segments); got {xi}")
     return xi
 
 
 def _as_d(d) -> float:
-    d = float(d)
+    if np.ndim(d) == 1 and len(d) == 1:
+        d = d[0]
+    try:
+        d = float(d)
+    except (TypeError, ValueError):
+        raise ValueError(f"d (tendon offset) must be a finite positive number of metres; got {d!r}") from None
     if not (math.isfinite(d) and d > 0.0):
         raise ValueError(f"d (tendon offset) must be a finite positive number of metres; got {d}")
     return d
+
+
+def _as_ds(d, n: int) -> np.ndarray:
+    """The tendon offset of each of n segments, (n,): d is one float or n of them."""
+    if np.ndim(d) == 0:
+        return np.full(n, _as_d(d))
+    try:
+        ds = np.asarray(d, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"d (tendon offsets) must be a float or {n} positive numbers of metres; got {d!r}") from None
+    if ds.shape != (n,):
+        raise ValueError(f"d must be one float or one per segment ({n}); got shape {ds.shape}")
+    if not np.all(np.isfinite(ds) & (ds > 0.0)):
+        raise ValueError(f"d (tendon offsets) must be finite positive numbers of metres; got {ds}")
+    return ds
+
+
+def segment_count(q) -> int:
+    """N, the number of segments whose tendon lengths q (..., 3N) holds."""
+    return _as_q_segments(q).shape[-1] // 3
+
+
+def segment_ends(n: int) -> Tuple[float, ...]:
+    """The xi of every segment's end, (1.0, 2.0, ..., n): the default trackers."""
+    return tuple(float(k) for k in range(1, int(n) + 1))
+
+
+def locate(xi, n: int):
+    """Segment index k = min(floor(xi), n - 1) and local parameter xi - k of
+    each backbone parameter xi in [0, n]; arrays of the shape of xi."""
+    xi = _as_xi(xi, n)
+    k = np.minimum(np.floor(xi), n - 1).astype(int)
+    return k, xi - k
 
 
 # --------------------------------------------------------------------------
@@ -228,69 +304,30 @@ def _bend(q, xi, d):
 
 
 # --------------------------------------------------------------------------
-# task space (eq. 1, 5, 6)
+# one segment in its own frame, from its bend coordinates (a, b, s)
 
 
-def position(q, xi=1.0, d=DEFAULT_D):
-    """Eq. (1)/(5), position part: the backbone point p(q, xi) in the base frame.
-
-    p = (cos phi (1 - cos kappa s) / kappa, sin phi (1 - cos kappa s) / kappa, sin(kappa s) / kappa)
-    with s = xi * ell, computed in the smooth form of the module docstring.
-    """
-    args = _scalar_args(q, xi, d)
-    if args is not None:
-        l1, l2, l3, xi, d = args
-        a = xi * (l2 - l3) / (_SQRT3 * d)
-        b = xi * (l2 + l3 - 2.0 * l1) / (3.0 * d)
-        s = xi * (l1 + l2 + l3) / 3.0
-        f1, f2, _, _ = _scalar_fs(a * a + b * b)
-        return np.array([a * s * f1, b * s * f1, s * f2])
-    q = _as_q(q)
-    xi = _as_xi(xi)
-    d = _as_d(d)
-    a, b, s = _bend(q, xi, d)
+def _position_from_bend(a, b, s):
+    """Eq. (1)/(5), position part, in the smooth form of the module docstring."""
     f1, f2 = _fs(a * a + b * b)
     sf1 = s * f1
     return np.stack([a * sf1, b * sf1, s * f2], axis=-1)
 
 
-def tangent(q, xi=1.0, d=DEFAULT_D):
-    """Unit tangent of the backbone at xi (third column of eq. (1)'s rotation):
-    (cos phi sin kappa s, sin phi sin kappa s, cos kappa s). dp/dxi = ell * tangent."""
-    q = _as_q(q)
-    xi = _as_xi(xi)
-    d = _as_d(d)
-    a, b, s = _bend(q, xi, d)
+def _tangent_from_bend(a, b):
+    """Third column of eq. (1)'s rotation: (cos phi sin theta, sin phi sin theta, cos theta)."""
     t = a * a + b * b
     f1, f2 = _fs(t)
     return np.stack([a * f2, b * f2, 1.0 - t * f1], axis=-1)
 
 
-def transform(q, xi=1.0, d=DEFAULT_D, twist_free=False):
-    """Eq. (1)/(5): the 4x4 homogeneous frame of the backbone point at xi.
-
-    With ``twist_free=False`` (default) the rotation is eq. (1) as printed,
-    R = Rz(phi) Ry(kappa s). Its x and y axes turn with phi, which is
-    undefined at the straight pose (taken as 0 there), so they jump as the
-    arm passes through straight; its z axis (the tangent) and the position
-    are smooth.
-
-    With ``twist_free=True`` the rotation is Rz(phi) Ry(kappa s) Rz(-phi),
-    the frame a torsion-free segment carries (its discs do not twist). It is
-    smooth everywhere and equals eq. (1)'s up to a turn of -phi about the
-    tangent. Chains of segments compose these frames:
-    T_base_point = T_base_tip(segment 1) @ T(segment 2, xi) @ ...
-    """
-    q = _as_q(q)
-    xi = _as_xi(xi)
-    d = _as_d(d)
-    a, b, s = _bend(q, xi, d)
+def _frame_from_bend(a, b, s, twist_free: bool):
+    """Eq. (1)/(5): the 4x4 frame of one segment's point, (..., 4, 4)."""
     t = a * a + b * b
     f1, f2 = _fs(t)
     sin_th = np.sqrt(t) * f2
     cos_th = 1.0 - t * f1
-    shape = a.shape
-    T = np.zeros(shape + (4, 4))
+    T = np.zeros(a.shape + (4, 4))
     if twist_free:
         T[..., 0, 0] = 1.0 - a * a * f1
         T[..., 0, 1] = -a * b * f1
@@ -317,8 +354,205 @@ def transform(q, xi=1.0, d=DEFAULT_D, twist_free=False):
     return T
 
 
+def _bend_matrix(d):
+    """M = d(a, b, s)/dq at xi = 1 for tendon offset(s) d: (3, 3), or (..., 3, 3) for an array d."""
+    d = np.asarray(d, dtype=float)
+    M = np.empty(d.shape + (3, 3))
+    M[..., 0, 0] = 0.0
+    M[..., 0, 1] = 1.0 / (_SQRT3 * d)
+    M[..., 0, 2] = -1.0 / (_SQRT3 * d)
+    M[..., 1, 0] = -2.0 / (3.0 * d)
+    M[..., 1, 1] = 1.0 / (3.0 * d)
+    M[..., 1, 2] = 1.0 / (3.0 * d)
+    M[..., 2, :] = 1.0 / 3.0
+    return M
+
+
+def _position_derivative(a, b, s):
+    """dp/d(a, b, s), (..., 3, 3) (see :func:`jacobian`)."""
+    f1, f2, g1, g2 = _fs(a * a + b * b, derivatives=True)
+    D = np.empty(a.shape + (3, 3))
+    D[..., 0, 0] = s * f1 + 2.0 * a * a * s * g1
+    D[..., 0, 1] = 2.0 * a * b * s * g1
+    D[..., 0, 2] = a * f1
+    D[..., 1, 0] = D[..., 0, 1]
+    D[..., 1, 1] = s * f1 + 2.0 * b * b * s * g1
+    D[..., 1, 2] = b * f1
+    D[..., 2, 0] = 2.0 * a * s * g2
+    D[..., 2, 1] = 2.0 * b * s * g2
+    D[..., 2, 2] = f2
+    return D
+
+
+def _f3(t):
+    """f3(t) = (theta - sin theta) / theta^3 = (1 - f2(t)) / t, entire in t = theta^2."""
+    t = np.asarray(t, dtype=float)
+    small = t < _SERIES_T
+    series = 1.0 / 6.0 + t * (-1.0 / 120.0 + t * (1.0 / 5040.0 + t * (-1.0 / 362880.0 + t / 39916800.0)))
+    safe_t = np.where(small, 1.0, t)
+    r = np.sqrt(safe_t)
+    closed = (r - np.sin(r)) / (safe_t * r)
+    return np.where(small, series, closed)
+
+
+def _skew(v):
+    """[v]x, (..., 3, 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def _end_angular_jacobian(a, b, M):
+    """d omega / dq of a segment's twist-free end frame, (..., 3, 3).
+
+    The end rotation is exp([r]x) with r = (-b, a, 0) (rotation by theta about
+    (-sin phi, cos phi, 0)), so its angular velocity is omega = J_l(r) dr/dq with
+    SO(3)'s left Jacobian J_l(r) = I + f1 [r]x + f3 [r]x^2 and dr/dq the rows
+    (-db/dq, da/dq, 0) of the constant M."""
+    t = a * a + b * b
+    f1, _ = _fs(t)
+    r = np.stack([-b, a, np.zeros_like(a)], axis=-1)
+    S = _skew(r)
+    J_l = np.eye(3) + f1[..., None, None] * S + _f3(t)[..., None, None] * (S @ S)
+    dr = np.zeros(M.shape)
+    dr[..., 0, :] = -M[..., 1, :]
+    dr[..., 1, :] = M[..., 0, :]
+    return J_l @ dr
+
+
+# --------------------------------------------------------------------------
+# several segments: compose the twist-free end frames
+
+
+def _split(q):
+    """q (..., 3N) -> (..., N, 3)."""
+    return q.reshape(q.shape[:-1] + (q.shape[-1] // 3, 3))
+
+
+def _local_bend(qs, ds, k, u):
+    """(a, b, s) of each point (segment k[j], local parameter u[j]); (..., K) each."""
+    qk = qs[..., k, :]  # (..., K, 3)
+    l1, l2, l3 = qk[..., 0], qk[..., 1], qk[..., 2]
+    dk = ds[k]
+    return u * (l2 - l3) / (_SQRT3 * dk), u * (l2 + l3 - 2.0 * l1) / (3.0 * dk), u * (l1 + l2 + l3) / 3.0
+
+
+def _base_frames(qs, ds):
+    """Rotation R (..., N+1, 3, 3) and origin o (..., N+1, 3) of each segment's
+    base frame in the arm's base frame; entry N is the tip's (twist-free) frame."""
+    n = qs.shape[-2]
+    ones = np.ones(n)
+    a, b, s = _local_bend(qs, ds, np.arange(n), ones)  # (..., N) at each segment's end
+    T_end = _frame_from_bend(a, b, s, twist_free=True)  # (..., N, 4, 4)
+    R = np.empty(qs.shape[:-2] + (n + 1, 3, 3))
+    o = np.empty(qs.shape[:-2] + (n + 1, 3))
+    R[..., 0, :, :] = np.eye(3)
+    o[..., 0, :] = 0.0
+    for k in range(n):
+        R[..., k + 1, :, :] = R[..., k, :, :] @ T_end[..., k, :3, :3]
+        o[..., k + 1, :] = o[..., k, :] + np.einsum("...ij,...j->...i", R[..., k, :, :], T_end[..., k, :3, 3])
+    return R, o
+
+
+def _segments_args(q, xi, d):
+    """Checked (q (..., 3N), xi (K,) or (), ds (N,), N) for the N-segment path."""
+    q = _as_q_segments(q)
+    n = q.shape[-1] // 3
+    return q, _as_xi(xi, n), _as_ds(d, n), n
+
+
+def _points_on_segments(q, xi, ds, n):
+    """Everything the N-segment functions share: base frames and each point's
+    segment, local bend coordinates; xi as a 1-D array."""
+    qs = _split(q)
+    xi1 = np.atleast_1d(xi)
+    k, u = locate(xi1, n)
+    R, o = _base_frames(qs, ds)
+    a, b, s = _local_bend(qs, ds, k, u)
+    return qs, xi1, k, u, R, o, (a, b, s)
+
+
+def _squeeze_point_axis(x, xi, tail: int):
+    """Drop the point axis K (before ``tail`` trailing axes) when xi was a float."""
+    return x if np.ndim(xi) == 1 else x.reshape(x.shape[: x.ndim - tail - 1] + x.shape[x.ndim - tail :])
+
+
+def _rotate(R, v):
+    return np.einsum("...ij,...j->...i", R, v)
+
+
+# --------------------------------------------------------------------------
+# task space (eq. 1, 5, 6)
+
+
+def position(q, xi=1.0, d=DEFAULT_D):
+    """Eq. (1)/(5), position part: the backbone point p(q, xi) in the base frame.
+
+    p = (cos phi (1 - cos kappa s) / kappa, sin phi (1 - cos kappa s) / kappa, sin(kappa s) / kappa)
+    with s = xi * ell, computed in the smooth form of the module docstring.
+    For N segments, p = o_k + R_k p_k(q_k, xi - k) with (R_k, o_k) segment k's
+    base frame.
+    """
+    args = _scalar_args(q, xi, d)
+    if args is not None:
+        l1, l2, l3, xi, d = args
+        a = xi * (l2 - l3) / (_SQRT3 * d)
+        b = xi * (l2 + l3 - 2.0 * l1) / (3.0 * d)
+        s = xi * (l1 + l2 + l3) / 3.0
+        f1, f2, _, _ = _scalar_fs(a * a + b * b)
+        return np.array([a * s * f1, b * s * f1, s * f2])
+    q, xi, ds, n = _segments_args(q, xi, d)
+    if n == 1:
+        return _position_from_bend(*_bend(q, xi, float(ds[0])))
+    _, _, k, _, R, o, bend = _points_on_segments(q, xi, ds, n)
+    p = o[..., k, :] + _rotate(R[..., k, :, :], _position_from_bend(*bend))
+    return _squeeze_point_axis(p, xi, 1)
+
+
+def tangent(q, xi=1.0, d=DEFAULT_D):
+    """Unit tangent of the backbone at xi (third column of eq. (1)'s rotation):
+    (cos phi sin kappa s, sin phi sin kappa s, cos kappa s). dp/dxi = ell * tangent
+    (ell of the segment xi lies on). Continuous across the junctions."""
+    q, xi, ds, n = _segments_args(q, xi, d)
+    if n == 1:
+        a, b, _ = _bend(q, xi, float(ds[0]))
+        return _tangent_from_bend(a, b)
+    _, _, k, _, R, _, (a, b, _) = _points_on_segments(q, xi, ds, n)
+    return _squeeze_point_axis(_rotate(R[..., k, :, :], _tangent_from_bend(a, b)), xi, 1)
+
+
+def transform(q, xi=1.0, d=DEFAULT_D, twist_free=False):
+    """Eq. (1)/(5): the 4x4 homogeneous frame of the backbone point at xi.
+
+    With ``twist_free=False`` (default) the rotation is eq. (1) as printed,
+    R = Rz(phi) Ry(kappa s), with the phi of the segment the point lies on.
+    Its x and y axes turn with phi, which is undefined at the straight pose
+    (taken as 0 there), so they jump as the arm passes through straight; its
+    z axis (the tangent) and the position are smooth.
+
+    With ``twist_free=True`` the rotation is Rz(phi) Ry(kappa s) Rz(-phi),
+    the frame a torsion-free segment carries (its discs do not twist). It is
+    smooth everywhere and equals eq. (1)'s up to a turn of -phi about the
+    tangent. Segments compose these frames: a point of segment k has the frame
+    T_end(segment 0) @ ... @ T_end(segment k-1) @ T(segment k, xi - k).
+    """
+    q, xi, ds, n = _segments_args(q, xi, d)
+    if n == 1:
+        a, b, s = _bend(q, xi, float(ds[0]))
+        return _frame_from_bend(a, b, s, twist_free)
+    _, _, k, _, R, o, (a, b, s) = _points_on_segments(q, xi, ds, n)
+    T_local = _frame_from_bend(a, b, s, twist_free)
+    T = np.zeros(T_local.shape)
+    T[..., :3, :3] = R[..., k, :, :] @ T_local[..., :3, :3]
+    T[..., :3, 3] = o[..., k, :] + _rotate(R[..., k, :, :], T_local[..., :3, 3])
+    T[..., 3, 3] = 1.0
+    return _squeeze_point_axis(T, xi, 2)
+
+
 def jacobian(q, xi=1.0, d=DEFAULT_D):
-    """Eq. (6): J(q, xi) = dp(q, xi)/dq, analytic, shape (..., 3, 3).
+    """Eq. (6): J(q, xi) = dp(q, xi)/dq, analytic, shape (..., 3, 3N).
 
     Eq. (18) writes J as the chain J_k J_q through (kappa, phi, s), whose
     factors (19)-(20) are singular at straight although J is not. Here the
@@ -334,35 +568,40 @@ def jacobian(q, xi=1.0, d=DEFAULT_D):
         [[s f1 + 2 a^2 s f1',  2 a b s f1',         a f1],
          [2 a b s f1',         s f1 + 2 b^2 s f1',  b f1],
          [2 a s f2',           2 b s f2',           f2  ]].
+
+    For a point p of segment k of N: its own columns are R_k J_k(q_k, xi - k);
+    the columns of a segment j < k are R_j J_j(q_j, 1) + (R_j w_c) x (p - o_(j+1)),
+    the end point's motion plus the rotation of everything above it, with w_c
+    the angular-velocity column of segment j's end frame
+    (:func:`_end_angular_jacobian`); the columns of segments above k are zero.
     """
     args = _scalar_args(q, xi, d)
     if args is not None:
         return _jacobian_scalar(*args)
-    q = _as_q(q)
-    xi = _as_xi(xi)
-    d = _as_d(d)
-    a, b, s = _bend(q, xi, d)
-    t = a * a + b * b
-    f1, f2, g1, g2 = _fs(t, derivatives=True)
-    D = np.empty(a.shape + (3, 3))
-    D[..., 0, 0] = s * f1 + 2.0 * a * a * s * g1
-    D[..., 0, 1] = 2.0 * a * b * s * g1
-    D[..., 0, 2] = a * f1
-    D[..., 1, 0] = D[..., 0, 1]
-    D[..., 1, 1] = s * f1 + 2.0 * b * b * s * g1
-    D[..., 1, 2] = b * f1
-    D[..., 2, 0] = 2.0 * a * s * g2
-    D[..., 2, 1] = 2.0 * b * s * g2
-    D[..., 2, 2] = f2
-    M = np.array(
-        [
-            [0.0, 1.0 / (_SQRT3 * d), -1.0 / (_SQRT3 * d)],
-            [-2.0 / (3.0 * d), 1.0 / (3.0 * d), 1.0 / (3.0 * d)],
-            [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0],
-        ]
-    )
-    # M scales with xi: dp/dq = D(xi) @ (xi * M)
-    return (D * xi[..., None, None]) @ M if xi.ndim == 1 else (D * float(xi)) @ M
+    q, xi, ds, n = _segments_args(q, xi, d)
+    if n == 1:
+        D = _position_derivative(*_bend(q, xi, float(ds[0])))
+        M = _bend_matrix(float(ds[0]))
+        # M scales with xi: dp/dq = D(xi) @ (xi * M)
+        return (D * xi[..., None, None]) @ M if xi.ndim == 1 else (D * float(xi)) @ M
+    qs, xi1, k, u, R, o, bend = _points_on_segments(q, xi, ds, n)
+    M = _bend_matrix(ds)  # (N, 3, 3)
+    p = o[..., k, :] + _rotate(R[..., k, :, :], _position_from_bend(*bend))  # (..., K, 3)
+    J = np.zeros(p.shape[:-1] + (3, 3 * n))
+    own = R[..., k, :, :] @ (_position_derivative(*bend) * u[:, None, None]) @ M[k]  # (..., K, 3, 3)
+    for j in range(n):
+        on_j = k == j
+        J[..., on_j, :, 3 * j : 3 * j + 3] = own[..., on_j, :, :]
+        above = k > j
+        if not above.any():
+            continue
+        a_end, b_end, s_end = _local_bend(qs, ds, np.array([j]), np.ones(1))  # (..., 1)
+        R_j = R[..., j : j + 1, :, :]  # (..., 1, 3, 3)
+        moves = R_j @ _position_derivative(a_end, b_end, s_end) @ M[j]  # (..., 1, 3, 3)
+        omega = R_j @ _end_angular_jacobian(a_end, b_end, M[j])  # (..., 1, 3, 3)
+        lever = p[..., above, :] - o[..., j + 1 : j + 2, :]  # (..., K_above, 3)
+        J[..., above, :, 3 * j : 3 * j + 3] = moves + np.cross(omega, lever[..., :, None], axis=-2)
+    return _squeeze_point_axis(J, xi, 2)
 
 
 def _jacobian_scalar(l1, l2, l3, xi, d):
@@ -387,24 +626,35 @@ def _jacobian_scalar(l1, l2, l3, xi, d):
     )
 
 
-def observability(q, d=DEFAULT_D):
-    """Eq. (21): O = [J; J; J] (9x3) with J = J(q, xi=1), its rank and cond(J).
+def observability(q, d=DEFAULT_D, sensors=None):
+    """Eq. (21): O = [H; H; H] with H the stacked Jacobians of the tracked
+    points, its rank and cond(H).
 
-    F = I (eq. 16), so O stacks the tip Jacobian three times and
-    rank(O) = rank(J). Returns (O, rank, cond); for a batch q (B, 3) the
-    shapes are (B, 9, 3), (B,), (B,).
+    ``sensors`` are the xi of the tracked points (default: every segment's
+    end, so the tip alone for one segment). F = I (eq. 16), so O stacks H
+    three times and rank(O) = rank(H). H is (3M, 3N) for M sensors and N
+    segments; returns (O, rank, cond) with O (..., 9M, 3N). cond is inf when
+    H has fewer rows than columns (too few sensors) or is singular.
+    A tip-only tracker on two segments has rank 3 of 6: the filter cannot
+    tell the segments' bends apart.
 
     Unlike Proposition 1, the straight pose is observable: the chain factors
     (19)-(20) are singular there but their product dp/dq is not
     (cond about 5.3 at q = (0.1, 0.1, 0.1) m).
     """
-    J = jacobian(q, 1.0, d)
-    O = np.concatenate([J, J, J], axis=-2)  # noqa: E741 (the paper's symbol)
-    sv = np.linalg.svd(J, compute_uv=False)
-    tol = sv[..., :1] * 3.0 * np.finfo(float).eps
+    q = _as_q_segments(q)
+    n = q.shape[-1] // 3
+    xi = np.asarray(segment_ends(n) if sensors is None else sensors, dtype=float).reshape(-1)
+    if xi.size == 0:
+        raise ValueError("sensors must name at least one tracked xi")
+    Js = jacobian(q, xi, d)  # (..., M, 3, 3N)
+    H = Js.reshape(Js.shape[:-3] + (3 * xi.size, 3 * n))
+    O = np.concatenate([H, H, H], axis=-2)  # noqa: E741 (the paper's symbol)
+    sv = np.linalg.svd(H, compute_uv=False)
+    tol = sv[..., :1] * max(H.shape[-2:]) * np.finfo(float).eps
     rank = np.sum(sv > tol, axis=-1)
     with np.errstate(divide="ignore"):
-        cond = sv[..., 0] / sv[..., -1]
+        cond = sv[..., 0] / sv[..., -1] if H.shape[-2] >= H.shape[-1] else np.full(sv.shape[:-1], np.inf)
     if np.ndim(rank) == 0:
         return O, int(rank), float(cond)
     return O, rank, cond

@@ -57,3 +57,19 @@ def test_clearances_subtract_both_radii():
 def test_no_obstacles():
     xi, pts, dist = geometry.closest_points(np.full(3, 0.1), np.zeros((0, 3)), D)
     assert xi.shape == (0,) and pts.shape == (0, 3) and dist.shape == (0,)
+
+
+def test_clearance_covers_every_segment_against_a_dense_search():
+    """Two and three segments: the closest point is found on whichever segment holds it, to
+    within what a dense brute-force search over [0, N] gives."""
+    rng = np.random.default_rng(21)
+    for n in (2, 3):
+        q = np.concatenate([0.05 + rng.uniform(-0.008, 0.008, 3) for _ in range(n)])
+        dense = np.linspace(0.0, n, 20001)
+        pts = kinematics.position(q, dense)
+        centres = pts[rng.integers(0, dense.size, 6)] + rng.normal(0.0, 0.02, (6, 3))
+        xi_star, _, dist = geometry.closest_points(q, centres)
+        brute = np.min(np.linalg.norm(pts[None] - centres[:, None], axis=-1), axis=1)
+        assert np.all(xi_star >= 0.0) and np.all(xi_star <= n)
+        np.testing.assert_allclose(dist, brute, atol=2e-7)
+        assert np.any(xi_star > 1.0)
