@@ -16,8 +16,9 @@ from typing import Mapping, Optional, Tuple, Union
 
 Vec3 = Tuple[float, float, float]
 Mat3 = Tuple[Vec3, Vec3, Vec3]
-#: A covariance given as a scalar (times I) or as a 3x3 matrix.
-Cov = Union[float, Mat3]
+#: A covariance given as a scalar (times I) or as a full matrix (3N x 3N for
+#: Q and P0 of N segments, 3M x 3M for R of M trackers).
+Cov = Union[float, Mat3, Tuple[Tuple[float, ...], ...]]
 
 #: Tendon offset from the backbone (Table I), m: the default ``d`` of every
 #: kinematics, geometry and estimation function and of :class:`RobotParams`.
@@ -38,9 +39,30 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def default_psp(n: int) -> Tuple[float, ...]:
+    """The paper's PSPs (section IV: 1, 2/3, 1/3 of the segment) on each of n
+    segments, tip first: (n, n - 1/3, n - 2/3, ..., 1, 2/3, 1/3)."""
+    return tuple(k + f for k in range(int(n) - 1, -1, -1) for f in (1.0, 2.0 / 3.0, 1.0 / 3.0))
+
+
+@dataclass(frozen=True)
+class SegmentParams:
+    """One segment of a multi-segment arm (its base is the end of the one below)."""
+
+    d: float = DEFAULT_D
+    """Tendon offset from the backbone, m."""
+    q0: Vec3 = (0.1, 0.1, 0.1)
+    """True initial tendon lengths, m."""
+    q_min: float = 0.08
+    """Shortest tendon length the mechanism allows, m."""
+    q_max: float = 0.12
+    """Longest tendon length the mechanism allows, m."""
+
+
 @dataclass(frozen=True)
 class RobotParams:
-    """The single-segment tendon-driven arm and its physical limits."""
+    """The tendon-driven arm (one segment, or several in ``segments``) and its
+    physical limits."""
 
     d: float = DEFAULT_D
     """Tendon offset from the backbone (Table I), m."""
@@ -56,6 +78,41 @@ class RobotParams:
     """Largest tendon speed a motor can give, m/s."""
     process_sigma: float = 0.0
     """Std of the truth's zero-mean tendon-length noise per tick, m."""
+    segments: Tuple[SegmentParams, ...] = ()
+    """Empty: one segment made of ``d``, ``q0``, ``q_min``, ``q_max``. Else the
+    segments, base first, and those four fields are not used."""
+
+    @property
+    def segment_list(self) -> Tuple[SegmentParams, ...]:
+        """The segments, base first (one made of d, q0, q_min, q_max when ``segments`` is empty)."""
+        if self.segments:
+            return self.segments
+        return (SegmentParams(self.d, self.q0, self.q_min, self.q_max),)
+
+    @property
+    def n_segments(self) -> int:
+        """N, the number of segments."""
+        return len(self.segment_list)
+
+    @property
+    def ds(self) -> Tuple[float, ...]:
+        """Each segment's tendon offset, m (N,)."""
+        return tuple(seg.d for seg in self.segment_list)
+
+    @property
+    def q0_all(self) -> Tuple[float, ...]:
+        """True initial tendon lengths of every segment, base first, m (3N,)."""
+        return tuple(float(v) for seg in self.segment_list for v in seg.q0)
+
+    @property
+    def q_min_all(self) -> Tuple[float, ...]:
+        """Shortest length of each tendon, m (3N,)."""
+        return tuple(float(seg.q_min) for seg in self.segment_list for _ in range(3))
+
+    @property
+    def q_max_all(self) -> Tuple[float, ...]:
+        """Longest length of each tendon, m (3N,)."""
+        return tuple(float(seg.q_max) for seg in self.segment_list for _ in range(3))
 
 
 @dataclass(frozen=True)
@@ -69,8 +126,8 @@ class EstimatorParams:
     tracker; Table I's 2.5e-7 is kept in the ``paper`` preset."""
     P0: Cov = 1e-4
     """Initial covariance, m^2."""
-    x0: Union[str, Vec3] = "random"
-    """``"random"``: drawn from N(q0, P0); or explicit initial lengths, m."""
+    x0: Union[str, Vec3, Tuple[float, ...]] = "random"
+    """``"random"``: drawn from N(q0, P0); or explicit initial lengths (3N), m."""
     iterations: int = 5
     """Passes of the measurement update: 1 is eq. (22) as printed (the
     ``paper`` preset); more re-linearises at the updated state (iterated EKF),
@@ -85,6 +142,9 @@ class SensorParams:
     """Std of the Gaussian noise on each tip coordinate (section IV), m."""
     dropout: float = 0.0
     """Probability that a tick has no measurement."""
+    points: Optional[Tuple[float, ...]] = None
+    """Backbone parameter xi of each tracked point, in [0, N]; None: every
+    segment's end (1, 2, ..., N), the tip alone for one segment."""
 
 
 @dataclass(frozen=True)
@@ -191,3 +251,10 @@ class SafetyParams:
     """The hull's side rows credit only the body's motion across the obstacle's
     path, not along it (running ahead of the obstacle only delays it until the
     tendon-length limits stop the body)."""
+
+
+def sensor_points(scenario: Scenario) -> Tuple[float, ...]:
+    """The xi of every tracker of ``scenario`` (its ``sensor.points``, or every segment's end)."""
+    if scenario.sensor.points is not None:
+        return tuple(float(x) for x in scenario.sensor.points)
+    return tuple(float(k) for k in range(1, scenario.robot.n_segments + 1))
