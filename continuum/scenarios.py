@@ -570,6 +570,8 @@ def _toml_table(header: str, record) -> list:
     lines = [f"\n[{header}]"]
     for f in dataclasses.fields(record):
         value = getattr(record, f.name)
+        if f.name == "segments" and not value:
+            continue  # one segment: d, q0, q_min, q_max above
         if value is not None:  # TOML has no null: an unset optional keeps its default
             lines.append(f"{f.name} = {_toml_value(value)}")
     return lines

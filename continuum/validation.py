@@ -550,6 +550,9 @@ def check_changes(prefix: str, record, changes: Mapping[str, Any]) -> Any:
         if table == "obstacles" and name == "waypoints" and value is None:
             values[name] = None
             continue
+        if (table, name, value) in (("robot", "segments", ()), ("sensor", "points", None)):
+            values[name] = value  # the one-segment defaults
+            continue
         values[name] = check_value(f"{prefix}.{name}", value)
     result = dataclasses.replace(record, **values)
     cross = _CROSS_RULES.get(table)

@@ -508,7 +508,11 @@ _RECORD_OF = {
     "safety": SafetyParams(),
     "obstacles": ObstacleSpec(),
 }
-_FIELDS = {table: [f.name for f in dataclasses.fields(record)] for table, record in _RECORD_OF.items()}
+_MULTI_SEGMENT = {"segments", "points"}  # the multi-segment keys have tests of their own
+_FIELDS = {
+    table: [f.name for f in dataclasses.fields(record) if f.name not in _MULTI_SEGMENT]
+    for table, record in _RECORD_OF.items()
+}
 _FIELDS["target"] = ["position", "circle"]
 
 
