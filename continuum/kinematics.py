@@ -231,7 +231,14 @@ def _scalar_args(q, xi, d):
     else:
         return None
     xi = float(xi)
-    d = float(d)
+    if isinstance(d, (tuple, list, np.ndarray)):
+        if np.ndim(d) != 1 or len(d) != 1:
+            return None
+        d = d[0]
+    try:
+        d = float(d)
+    except (TypeError, ValueError):
+        return None  # the vectorised path raises the error
     if not (math.isfinite(l1) and math.isfinite(l2) and math.isfinite(l3)):
         return None  # the vectorised path raises the error
     if not (0.0 <= xi <= 1.0) or not (math.isfinite(d) and d > 0.0):

@@ -214,3 +214,10 @@ def test_segment_helpers():
 def test_bad_multi_segment_input_names_the_argument(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_one_segment_d_may_be_given_as_a_sequence_of_one():
+    q = np.array([0.1, 0.103, 0.098])
+    for xi in (1.0, 0.4, np.array([0.2, 1.0])):
+        np.testing.assert_array_equal(K.position(q, xi, (D,)), K.position(q, xi, D))
+        np.testing.assert_array_equal(K.jacobian(q, xi, [D]), K.jacobian(q, xi, D))
