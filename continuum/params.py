@@ -16,8 +16,11 @@ from typing import Mapping, Optional, Tuple, Union
 
 Vec3 = Tuple[float, float, float]
 Mat3 = Tuple[Vec3, Vec3, Vec3]
-#: A covariance given as a scalar (times I) or as a 3x3 matrix.
-Cov = Union[float, Mat3]
+#: A square matrix as a tuple of rows.
+Matrix = Tuple[Tuple[float, ...], ...]
+#: A covariance given as a scalar (times I) or as a matrix: 3N x 3N for the
+#: state of an N-segment arm (Q, P0), 3M x 3M for M trackers (R).
+Cov = Union[float, Matrix]
 
 #: Tendon offset from the backbone (Table I), m: the default ``d`` of every
 #: kinematics, geometry and estimation function and of :class:`RobotParams`.
@@ -39,8 +42,31 @@ def __getattr__(name):
 
 
 @dataclass(frozen=True)
+class SegmentParams:
+    """One segment of an N-segment arm: its three tendons and their limits.
+
+    Segment k's base frame is the twist-free end frame of segment k - 1; its
+    tendon lengths are its own (see :mod:`continuum.kinematics`)."""
+
+    d: float = DEFAULT_D
+    """Tendon offset from the segment's backbone, m."""
+    q0: Vec3 = (0.1, 0.1, 0.1)
+    """True initial lengths of the segment's three tendons, m."""
+    q_min: float = 0.08
+    """Shortest tendon length the segment's mechanism allows, m."""
+    q_max: float = 0.12
+    """Longest tendon length the segment's mechanism allows, m."""
+
+
+@dataclass(frozen=True)
 class RobotParams:
-    """The single-segment tendon-driven arm and its physical limits."""
+    """The tendon-driven arm (N >= 1 segments) and its physical limits.
+
+    Without ``segments`` the arm is one segment made of ``d``, ``q0``,
+    ``q_min`` and ``q_max``; with them those four fields are not used. The
+    properties give the effective values either way (:attr:`segment_list`,
+    :attr:`n_segments`, :attr:`ds`, :attr:`q0_all`, :attr:`q_min_all`,
+    :attr:`q_max_all`)."""
 
     d: float = DEFAULT_D
     """Tendon offset from the backbone (Table I), m."""
@@ -56,21 +82,58 @@ class RobotParams:
     """Largest tendon speed a motor can give, m/s."""
     process_sigma: float = 0.0
     """Std of the truth's zero-mean tendon-length noise per tick, m."""
+    segments: Tuple[SegmentParams, ...] = ()
+    """The segments, base first (at most 8). Empty: one segment made of
+    ``d``, ``q0``, ``q_min``, ``q_max``; otherwise those four are not used."""
+
+    @property
+    def segment_list(self) -> Tuple[SegmentParams, ...]:
+        """The effective segments, base first (length :attr:`n_segments`)."""
+        if self.segments:
+            return tuple(self.segments)
+        return (SegmentParams(d=self.d, q0=self.q0, q_min=self.q_min, q_max=self.q_max),)
+
+    @property
+    def n_segments(self) -> int:
+        """N, the number of segments."""
+        return len(self.segment_list)
+
+    @property
+    def ds(self) -> Tuple[float, ...]:
+        """Each segment's tendon offset d, base first (N floats), m."""
+        return tuple(s.d for s in self.segment_list)
+
+    @property
+    def q0_all(self) -> Tuple[float, ...]:
+        """The initial tendon lengths of every segment, segment after segment (3N floats), m."""
+        return tuple(float(x) for s in self.segment_list for x in s.q0)
+
+    @property
+    def q_min_all(self) -> Tuple[float, ...]:
+        """Each tendon's shortest length: its segment's q_min, three times per segment (3N floats), m."""
+        return tuple(s.q_min for s in self.segment_list for _ in range(3))
+
+    @property
+    def q_max_all(self) -> Tuple[float, ...]:
+        """Each tendon's longest length: its segment's q_max, three times per segment (3N floats), m."""
+        return tuple(s.q_max for s in self.segment_list for _ in range(3))
 
 
 @dataclass(frozen=True)
 class EstimatorParams:
-    """The EKF on the three tendon lengths (eq. 22)."""
+    """The EKF on the 3N tendon lengths (eq. 22) from M trackers."""
 
     Q: Cov = 1e-10
-    """Process noise covariance per tick (Table I), m^2."""
+    """Process noise covariance per tick (Table I): a scalar (times I) or
+    3N x 3N, m^2."""
     R: Cov = 1e-8
-    """Measurement noise covariance, m^2. Default sigma^2 of the simulated
-    tracker; Table I's 2.5e-7 is kept in the ``paper`` preset."""
+    """Measurement noise covariance: a scalar (times I) or 3M x 3M (M
+    trackers, each 3-D), m^2. Default sigma^2 of the simulated tracker;
+    Table I's 2.5e-7 is kept in the ``paper`` preset."""
     P0: Cov = 1e-4
-    """Initial covariance, m^2."""
-    x0: Union[str, Vec3] = "random"
-    """``"random"``: drawn from N(q0, P0); or explicit initial lengths, m."""
+    """Initial covariance: a scalar (times I) or 3N x 3N, m^2."""
+    x0: Union[str, Tuple[float, ...]] = "random"
+    """``"random"``: drawn from N(q0, P0); or the 3N explicit initial lengths, m."""
     iterations: int = 5
     """Passes of the measurement update: 1 is eq. (22) as printed (the
     ``paper`` preset); more re-linearises at the updated state (iterated EKF),
@@ -79,12 +142,16 @@ class EstimatorParams:
 
 @dataclass(frozen=True)
 class SensorParams:
-    """The simulated tip-position tracker."""
+    """The simulated position trackers (one 3-D position each)."""
 
     sigma: float = 1e-4
-    """Std of the Gaussian noise on each tip coordinate (section IV), m."""
+    """Std of the Gaussian noise on each tracked coordinate (section IV), m."""
     dropout: float = 0.0
-    """Probability that a tick has no measurement."""
+    """Probability that a tick has no measurement (of any tracker)."""
+    points: Optional[Tuple[float, ...]] = None
+    """Backbone parameter xi in [0, N] of each tracker, distinct. None: one
+    at every segment's end, (1.0, 2.0, ..., N) (one segment: the tip);
+    :func:`sensor_points` gives the effective tuple."""
 
 
 @dataclass(frozen=True)
@@ -98,7 +165,8 @@ class FieldParams:
     rho0: float = 0.065
     """Influence distance of eq. (25), m."""
     psp: Tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0)
-    """Backbone parameters xi of the PSPs (section IV: tip to near the base)."""
+    """Backbone parameters xi in (0, N] of the PSPs (section IV: tip to near
+    the base). A scenario file without ``psp`` gets :func:`default_psp` (N)."""
 
 
 @dataclass(frozen=True)
@@ -191,3 +259,17 @@ class SafetyParams:
     """The hull's side rows credit only the body's motion across the obstacle's
     path, not along it (running ahead of the obstacle only delays it until the
     tendon-length limits stop the body)."""
+
+
+def default_psp(n: int) -> Tuple[float, ...]:
+    """The paper's PSPs on every segment of an n-segment arm, tip first: xi =
+    k, k - 1/3, k - 2/3 for k = n, ..., 1 (n = 1: (1, 2/3, 1/3), section IV)."""
+    return tuple((3 * k - j) / 3.0 for k in range(n, 0, -1) for j in range(3))
+
+
+def sensor_points(scenario: Scenario) -> Tuple[float, ...]:
+    """The xi of every tracker of ``scenario``: ``sensor.points``, or every
+    segment's end (1.0, 2.0, ..., N) when it is None."""
+    if scenario.sensor.points is not None:
+        return tuple(scenario.sensor.points)
+    return tuple(float(k) for k in range(1, scenario.robot.n_segments + 1))

@@ -22,12 +22,22 @@ Layout (all tables optional)::
 
     name, description, duration, dt, seed, planner        top level
     [robot]      d, radius, q0, q_min, q_max, speed_max, process_sigma
-    [estimator]  Q, R, P0 (number times I, or 3x3), x0 ("random" or 3 numbers), iterations
-    [sensor]     sigma, dropout
+    [[robot.segments]]  d, q0, q_min, q_max (one block per segment, base first)
+    [estimator]  Q, R, P0 (number times I, or a matrix), x0 ("random" or 3N numbers), iterations
+    [sensor]     sigma, dropout, points
     [field]      c, eta, rho0, psp
     [safety]     the fields of SafetyParams (the safe planner's settings)
     [target]     position = [x, y, z]  or  [target.circle] center, radius, period
     [[obstacles]] radius, position, velocity  or  radius, waypoints = [[t, x, y, z], ...]
+
+An arm of N segments: without ``[[robot.segments]]`` it is one segment made of
+``[robot] d, q0, q_min, q_max`` (N = 1, as the paper's); with 1 to
+:data:`~continuum.validation.MAX_SEGMENTS` blocks each block is a segment and
+those four keys of ``[robot]`` are refused. ``[sensor] points`` are the xi in
+[0, N] of the trackers (default every segment's end, 1, 2, ..., N; M of
+them). Sizes follow: ``x0`` has 3N entries, ``Q`` and ``P0`` are 3N x 3N, ``R``
+is 3M x 3M, ``psp`` lies in (0, N] and defaults to the paper's three per
+segment (:func:`~continuum.params.default_psp`).
 """
 
 from __future__ import annotations
@@ -56,10 +66,12 @@ from .params import (
     RobotParams,
     SafetyParams,
     Scenario,
+    SegmentParams,
     SensorParams,
     TargetSpec,
+    default_psp,
 )
-from .validation import COVARIANCE_RANGE, MAX_OBSTACLES, MAX_STEPS, ParameterError
+from .validation import COVARIANCE_RANGE, MAX_OBSTACLES, MAX_SEGMENTS, MAX_STEPS, ParameterError, Sizes
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -74,6 +86,7 @@ __all__ = [
     "MAX_NESTING",
     "MAX_KEY_CHARS",
     "MAX_OBSTACLES",
+    "MAX_SEGMENTS",
     "COVARIANCE_RANGE",
     "builtin_names",
     "builtin_path",
@@ -199,39 +212,71 @@ def _closest_hint(value: str, options) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
-def _parse_record(src, prefix: str, table: Mapping[str, Any], record):
+def _parse_record(src, prefix: str, table: Mapping[str, Any], record, sizes: Optional[Sizes] = None):
     """``record`` with the table's values, each checked by its rule
-    (continuum.validation), and the record's cross-field rules."""
+    (continuum.validation, sized for ``sizes``), and the record's cross-field rules."""
     _check_keys(src, prefix, table, [f.name for f in dataclasses.fields(record)])
     with _named(src):
-        return validation.check_changes(prefix, record, table)
+        return validation.check_changes(prefix, record, table, sizes)
 
 
 # --------------------------------------------------------------------------
 # the tables
 
+#: The keys of [robot] that each [[robot.segments]] block gives instead.
+_SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(SegmentParams))
+
 
 def _parse_robot(src, table) -> RobotParams:
-    return _parse_record(src, "robot", table, RobotParams())
+    """[robot], with its [[robot.segments]] blocks if any (then without the
+    keys each block gives: d, q0, q_min, q_max)."""
+    _check_keys(src, "robot", table, [f.name for f in dataclasses.fields(RobotParams)])
+    if "segments" not in table:
+        return _parse_record(src, "robot", table, RobotParams())
+    for name in _SEGMENT_KEYS:
+        if name in table:
+            raise ScenarioError(
+                src,
+                f"robot.{name}",
+                "cannot be given together with [[robot.segments]] (each segment block gives its own d, q0, q_min, q_max)",
+            )
+    blocks = table["segments"]
+    if not isinstance(blocks, list) or not all(isinstance(b, dict) for b in blocks):
+        raise ScenarioError(
+            src, "robot.segments", f"must be an array of tables ([[robot.segments]] blocks); got {_kind(blocks)}"
+        )
+    if not 1 <= len(blocks) <= MAX_SEGMENTS:
+        raise ScenarioError(
+            src, "robot.segments", f"must have 1 to {MAX_SEGMENTS} [[robot.segments]] blocks; got {len(blocks)}"
+        )
+    segments = tuple(
+        _parse_record(src, f"robot.segments[{i}]", block, SegmentParams()) for i, block in enumerate(blocks)
+    )
+    return _parse_record(src, "robot", dict(table, segments=segments), RobotParams())
 
 
-def _parse_estimator(src, table) -> EstimatorParams:
-    return _parse_record(src, "estimator", table, EstimatorParams())
+def _parse_estimator(src, table, sizes: Sizes) -> EstimatorParams:
+    return _parse_record(src, "estimator", table, EstimatorParams(), sizes)
 
 
-def _parse_sensor(src, table) -> SensorParams:
-    return _parse_record(src, "sensor", table, SensorParams())
+def _parse_sensor(src, table, sizes: Sizes) -> SensorParams:
+    return _parse_record(src, "sensor", table, SensorParams(), sizes)
 
 
-def _parse_field(src, table) -> FieldParams:
-    return _parse_record(src, "field", table, FieldParams())
+def _parse_field(src, table, sizes: Sizes) -> FieldParams:
+    """[field]; without ``psp`` an arm of N > 1 segments gets the paper's
+    three PSPs per segment (default_psp)."""
+    field = _parse_record(src, "field", table, FieldParams(), sizes)
+    if "psp" not in table and sizes.segments > 1:
+        field = dataclasses.replace(field, psp=default_psp(sizes.segments))
+    return field
 
 
-def _parse_safety(src, table) -> SafetyParams:
+def _parse_safety(src, table, sizes: Sizes) -> SafetyParams:
     """SafetyParams fields: those of validation.RULES by their rule, others
     typed by their defaults (so new fields of the safe planner are accepted
     without a change here)."""
-    return _parse_record(src, "safety", table, SafetyParams())
+    return _parse_record(src, "safety", table, SafetyParams(), sizes)
 
 
 def _parse_target(src, table) -> Optional[TargetSpec]:
@@ -286,16 +331,15 @@ def parse_scenario(
         for name in ("name", "description", "duration", "dt", "seed", "planner"):
             if name in mapping:
                 values[name] = validation.check_value(name, mapping[name])
-    parsers = {
-        "robot": _parse_robot,
-        "estimator": _parse_estimator,
-        "sensor": _parse_sensor,
-        "field": _parse_field,
-        "safety": _parse_safety,
-    }
+    robot = _parse_robot(src, mapping["robot"]) if "robot" in mapping else RobotParams()
+    values["robot"] = robot
+    n = robot.n_segments
+    sensor = _parse_sensor(src, mapping.get("sensor", {}), Sizes(segments=n))
+    values["sensor"] = sensor
+    sizes = Sizes(segments=n, points=n if sensor.points is None else len(sensor.points))
+    parsers = {"estimator": _parse_estimator, "field": _parse_field, "safety": _parse_safety}
     for name, parse in parsers.items():
-        if name in mapping:
-            values[name] = parse(src, mapping[name])
+        values[name] = parse(src, mapping.get(name, {}), sizes)
     if "target" in mapping:
         values["target"] = _parse_target(src, mapping["target"])
     if "obstacles" in mapping:
@@ -566,23 +610,40 @@ def _toml_value(value) -> str:
     raise ValueError(f"cannot write {type(value).__name__} to a scenario file")
 
 
-def _toml_table(header: str, record) -> list:
-    lines = [f"\n[{header}]"]
+def _toml_table(header: str, record, skip: Tuple[str, ...] = (), array: bool = False) -> list:
+    """The lines of a ``[header]`` table (``[[header]]`` with ``array``) of
+    ``record``'s fields but ``skip``."""
+    lines = [f"\n[[{header}]]" if array else f"\n[{header}]"]
     for f in dataclasses.fields(record):
         value = getattr(record, f.name)
-        if value is not None:  # TOML has no null: an unset optional keeps its default
+        if value is not None and f.name not in skip:  # TOML has no null: an unset optional keeps its default
             lines.append(f"{f.name} = {_toml_value(value)}")
+    return lines
+
+
+def _toml_robot(robot: RobotParams) -> list:
+    """[robot] and, for an arm given by segments, its [[robot.segments]]
+    blocks (then without [robot] d, q0, q_min, q_max, which are not used)."""
+    if not robot.segments:
+        return _toml_table("robot", robot, skip=("segments",))
+    lines = _toml_table("robot", robot, skip=("segments",) + _SEGMENT_KEYS)
+    for segment in robot.segments:
+        lines += _toml_table("robot.segments", segment, array=True)
     return lines
 
 
 def dump_scenario(scenario: Scenario) -> str:
     """A complete TOML file for ``scenario``; ``parse_scenario`` of it gives
-    the same Scenario back (floats are written with repr, exactly)."""
+    the same Scenario back (floats are written with repr, exactly). An arm
+    given by ``robot.segments`` is written as [[robot.segments]] blocks,
+    without the [robot] d, q0, q_min, q_max it does not use (those are read
+    back as their defaults)."""
     lines = [
         f"{k} = {_toml_value(getattr(scenario, k))}"
         for k in ("name", "description", "duration", "dt", "seed", "planner")
     ]
-    for name in ("robot", "estimator", "sensor", "field", "safety"):
+    lines += _toml_robot(scenario.robot)
+    for name in ("estimator", "sensor", "field", "safety"):
         lines += _toml_table(name, getattr(scenario, name))
     target = scenario.target
     if target is not None and target.position is not None:

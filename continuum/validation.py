@@ -19,6 +19,17 @@ Public functions: :func:`check_value` (one value by its key),
 cross-field rules), :func:`check_record` (a whole record),
 :func:`check_scenario` (a whole Scenario), :func:`check_seed`,
 :func:`check_index`.
+
+Sizes that depend on the arm: an arm of N segments has 3N tendon lengths, so
+``estimator.x0`` has 3N entries, ``estimator.Q`` and ``estimator.P0`` are
+3N x 3N, ``field.psp`` lies in (0, N] and ``sensor.points`` in [0, N]; M
+trackers measure 3M coordinates, so ``estimator.R`` is 3M x 3M. The checks
+of a value take a ``context`` saying N and M: a :class:`Sizes`, or the
+:class:`~continuum.params.Scenario` the value is meant for (a live change
+passes the running scenario); without one N = M = 1, a single segment
+tracked at its tip. A change of ``robot.segments`` or ``sensor.points``
+checked with a Scenario as context also re-checks the values whose sizes
+follow from it (see :func:`check_changes`).
 """
 
 from __future__ import annotations
@@ -27,7 +38,7 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Mapping, Set, Tuple
+from typing import Any, Callable, Dict, Mapping, Optional, Set, Tuple, Union
 
 import numpy as np
 
@@ -39,8 +50,10 @@ from .params import (
     RobotParams,
     SafetyParams,
     Scenario,
+    SegmentParams,
     SensorParams,
     TargetSpec,
+    sensor_points,
 )
 
 __all__ = [
@@ -54,6 +67,10 @@ __all__ = [
     "MAX_SEED",
     "POSITION_LIMIT",
     "MAX_BEND",
+    "MAX_SEGMENTS",
+    "MAX_SENSOR_POINTS",
+    "Sizes",
+    "sizes_of",
     "rule_for",
     "rule_text",
     "check_value",
@@ -82,8 +99,12 @@ MAX_SEED = 2**63
 #: Every coordinate of a position (target, obstacle, circle centre) lies in
 #: [-POSITION_LIMIT, POSITION_LIMIT] m: a few metres around the base.
 POSITION_LIMIT = 5.0
-#: Largest bend (rad) the length limits may allow the segment: one full turn.
+#: Largest bend (rad) the length limits may allow a segment: one full turn.
 MAX_BEND = 2.0 * math.pi
+#: Most segments an arm may have (``[[robot.segments]]`` blocks).
+MAX_SEGMENTS = 8
+#: Most trackers (entries of ``sensor.points``).
+MAX_SENSOR_POINTS = 16
 
 
 class ParameterError(ValueError):
@@ -97,6 +118,33 @@ class ParameterError(ValueError):
 
 
 @dataclass(frozen=True)
+class Sizes:
+    """What the size-dependent rules depend on: ``segments`` (N) and
+    ``points`` (M, the number of trackers). The default is one segment
+    tracked at its tip."""
+
+    segments: int = 1
+    points: int = 1
+
+
+#: What a check's ``context`` may be: the Scenario a value is meant for, its
+#: Sizes, or None (one segment, one tracker).
+Context = Union[Scenario, Sizes, None]
+
+
+def sizes_of(context: Context) -> Sizes:
+    """N and M of ``context``: a Scenario's ``robot.n_segments`` and
+    ``len(sensor_points(scenario))``; a Sizes itself; None gives Sizes()."""
+    if context is None:
+        return Sizes()
+    if isinstance(context, Sizes):
+        return context
+    if isinstance(context, Scenario):
+        return Sizes(segments=context.robot.n_segments, points=len(sensor_points(context)))
+    raise ParameterError("context", f"must be a Scenario, a Sizes or None; got {show(context)} ({kind_of(context)})")
+
+
+@dataclass(frozen=True)
 class Rule:
     """The rule of one parameter.
 
@@ -104,12 +152,19 @@ class Rule:
     ``bool``, ``string`` (at most ``hi`` characters), ``choice`` (one of
     ``choices``), ``planner`` (one of the registered
     ``continuum.planning.names()``, read when checked), ``vector`` (``size`` reals, each in the interval),
-    ``covariance`` (a number times I or a 3x3 symmetric positive definite
-    array, eigenvalues in the interval), ``psp`` (1 to ``size`` reals in the
-    interval), ``waypoints`` (1 to ``size`` rows [t, x, y, z], t in the
+    ``covariance`` (a number times I or a ``size`` x ``size`` symmetric
+    positive definite array, eigenvalues in the interval), ``psp`` (1 to
+    ``size`` reals in the interval), ``points`` (None, or 1 to ``size``
+    distinct reals in the interval), ``segments`` (0 to ``size``
+    SegmentParams), ``waypoints`` (1 to ``size`` rows [t, x, y, z], t in the
     interval and strictly increasing, positions as ``position``), ``x0``
-    (``"random"`` or a tendon-length vector), ``circle`` (non-zero real in
-    the interval), ``optional`` (None or the rest).
+    (``"random"`` or a vector of ``size`` tendon lengths), ``circle``
+    (non-zero real in the interval).
+
+    ``scale``: ``""`` (fixed), ``"segments"`` or ``"points"``: the rule as
+    written is for N = 1 (M = 1) and grows with the context's count: the
+    ``size`` of ``covariance`` and ``x0`` and the ``hi`` of ``psp`` and
+    ``points`` are multiplied by it (see :func:`sized`).
     """
 
     kind: str
@@ -121,13 +176,15 @@ class Rule:
     choices: Tuple[str, ...] = ()
     what: str = ""
     """How a vector's entries are named in messages, e.g. ``[x, y, z]``."""
+    scale: str = ""
+    """``""``, ``"segments"`` (grows with N) or ``"points"`` (grows with M)."""
 
 
 _LENGTH = Rule("real", 0.0, 5.0, lo_open=True, unit="m")  # a tendon length
 _POSITION = Rule("vector", -POSITION_LIMIT, POSITION_LIMIT, unit="m", what="[x, y, z]")
 _VELOCITY = Rule("vector", -5.0, 5.0, unit="m/s", what="[vx, vy, vz]")
 _TENDONS = Rule("vector", 0.0, 5.0, lo_open=True, unit="m", what="[l1, l2, l3]")
-_COV = Rule("covariance", *COVARIANCE_RANGE, unit="m^2")
+_COV = Rule("covariance", *COVARIANCE_RANGE, unit="m^2", scale="segments")
 
 #: Every parameter of a scenario, by its dotted key (obstacles as
 #: ``obstacles.<field>``). Unlisted SafetyParams fields (a planner's new
@@ -146,17 +203,23 @@ RULES: Mapping[str, Rule] = {
     "robot.q_max": _LENGTH,
     "robot.speed_max": Rule("real", 0.0, 10.0, lo_open=True, unit="m/s"),
     "robot.process_sigma": Rule("real", 0.0, 0.01, unit="m"),
+    "robot.segments": Rule("segments", size=MAX_SEGMENTS),
+    "robot.segments.d": Rule("real", 1e-4, 0.5, unit="m"),
+    "robot.segments.q0": _TENDONS,
+    "robot.segments.q_min": _LENGTH,
+    "robot.segments.q_max": _LENGTH,
     "estimator.Q": _COV,
-    "estimator.R": _COV,
+    "estimator.R": dataclasses.replace(_COV, scale="points"),
     "estimator.P0": _COV,
-    "estimator.x0": Rule("x0", 0.0, 5.0, lo_open=True, unit="m", what="[l1, l2, l3]"),
+    "estimator.x0": Rule("x0", 0.0, 5.0, lo_open=True, unit="m", what="[l1, l2, l3]", scale="segments"),
     "estimator.iterations": Rule("integer", 1, 100),
     "sensor.sigma": Rule("real", 0.0, 0.1, unit="m"),
     "sensor.dropout": Rule("real", 0.0, 1.0),
+    "sensor.points": Rule("points", 0.0, 1.0, size=MAX_SENSOR_POINTS, scale="segments"),
     "field.c": Rule("real", 0.0, 100.0, lo_open=True, unit="1/s"),
     "field.eta": Rule("real", 0.0, 1e-3, unit="m^4/s"),
     "field.rho0": Rule("real", 0.0, 1.0, lo_open=True, unit="m"),
-    "field.psp": Rule("psp", 0.0, 1.0, lo_open=True, size=32),
+    "field.psp": Rule("psp", 0.0, 1.0, lo_open=True, size=32, scale="segments"),
     "safety.alpha": Rule("real", 0.0, 1000.0, unit="1/s"),
     "safety.margin": Rule("real", 0.0, 0.1, unit="m"),
     "safety.activation": Rule("real", 0.0, 1.0, unit="m"),
@@ -180,6 +243,7 @@ _SAFETY_DEFAULT_RULE = Rule("real", 0.0, 1e6)
 #: The record class of each table, for :func:`check_record` / :func:`check_changes`.
 _RECORDS: Dict[str, type] = {
     "robot": RobotParams,
+    "robot.segments": SegmentParams,
     "estimator": EstimatorParams,
     "sensor": SensorParams,
     "field": FieldParams,
@@ -233,9 +297,10 @@ def _interval(rule: Rule) -> str:
     return f"{lo}{_num(rule.lo)}, {_num(rule.hi)}]"
 
 
-def rule_text(key: str) -> str:
-    """One line saying what ``key`` accepts (for tooltips and messages)."""
-    rule = rule_for(key)
+def rule_text(key: str, context: Context = None) -> str:
+    """One line saying what ``key`` accepts (for tooltips and messages);
+    sizes for the N and M of ``context`` (see :func:`sizes_of`)."""
+    rule = sized(rule_for(key), sizes_of(context))
     unit = f" {rule.unit}" if rule.unit else ""
     if rule.kind == "real":
         return f"a number in {_interval(rule)}{unit}"
@@ -250,19 +315,45 @@ def rule_text(key: str) -> str:
     if rule.kind == "vector":
         return f"{rule.size} numbers {rule.what}, each in {_interval(rule)}{unit}"
     if rule.kind == "covariance":
-        return f"a number (times I) or a 3x3 symmetric positive definite array, eigenvalues in {_interval(rule)}{unit}"
+        n = rule.size
+        return (
+            f"a number (times I) or a {n}x{n} symmetric positive definite array, eigenvalues in {_interval(rule)}{unit}"
+        )
     if rule.kind == "psp":
-        return f"1 to {rule.size} numbers xi, each in {_interval(rule)} (1 = tip)"
+        return f"1 to {rule.size} numbers xi, each in {_interval(rule)} ({_num(rule.hi)} = tip)"
+    if rule.kind == "points":
+        return f"1 to {rule.size} distinct numbers xi, each in {_interval(rule)} (default: every segment's end)"
+    if rule.kind == "segments":
+        return f"0 to {rule.size} segments (d, q0, q_min, q_max each), base first (none: one segment of robot's own)"
     if rule.kind == "waypoints":
         return (
             f"1 to {rule.size} rows [t, x, y, z], t strictly increasing in {_interval(rule)} s, "
             "positions as obstacles.position"
         )
     if rule.kind == "x0":
-        return f'"random" or 3 tendon lengths {rule.what}, each in {_interval(rule)}{unit}'
+        return f'"random" or {rule.size} tendon lengths {rule.what}, each in {_interval(rule)}{unit}'
     if rule.kind == "circle":
         return f"a non-zero number in {_interval(rule)}{unit}, at least dt in magnitude (negative turns clockwise)"
     raise AssertionError(rule.kind)
+
+
+def _lengths_what(n: int) -> str:
+    """How n tendon lengths are named in messages: ``[l1, l2, l3]``, ``[l1, ..., l6]``."""
+    return "[l1, l2, l3]" if n == 3 else f"[l1, ..., l{n}]"
+
+
+def sized(rule: Rule, sizes: Sizes) -> Rule:
+    """``rule`` for an arm of ``sizes.segments`` segments and ``sizes.points``
+    trackers: a scaled rule's ``size`` (covariance: 3 per count; x0: 3 per
+    count) or ``hi`` (psp, points: 1 per count) grows with its count."""
+    if not rule.scale:
+        return rule
+    count = sizes.segments if rule.scale == "segments" else sizes.points
+    if rule.kind == "covariance":
+        return dataclasses.replace(rule, size=3 * count)
+    if rule.kind == "x0":
+        return dataclasses.replace(rule, size=3 * count, what=_lengths_what(3 * count))
+    return dataclasses.replace(rule, hi=rule.hi * count)
 
 
 def rule_for(key: str) -> Rule:
@@ -333,9 +424,10 @@ def _vector(key: str, value, rule: Rule) -> Tuple[float, ...]:
 
 
 def _covariance(key: str, value, rule: Rule):
-    """A float (times I) or a tuple of 3 tuples, symmetric positive definite,
-    eigenvalues in the rule's interval."""
-    what = "a number (times I) or a 3x3 array of numbers"
+    """A float (times I) or a tuple of n = ``rule.size`` tuples of n,
+    symmetric positive definite, eigenvalues in the rule's interval."""
+    n = rule.size
+    what = f"a number (times I) or a {n}x{n} array of numbers"
     if isinstance(value, np.ndarray) and value.ndim == 0:
         value = value.item()
     if _is_number(value):
@@ -343,12 +435,12 @@ def _covariance(key: str, value, rule: Rule):
         if not x > 0.0:
             raise ParameterError(key, f"must be positive definite (a number > 0 times I); got {x!r}")
         stored: Any = x
-        matrix = x * np.eye(3)
+        matrix = x * np.eye(n)
     else:
-        if isinstance(value, np.ndarray) and value.shape != (3, 3):
+        if isinstance(value, np.ndarray) and value.shape != (n, n):
             raise ParameterError(key, f"must be {what}; got an array of shape {value.shape}")
         rows = _sequence(key, list(value) if isinstance(value, np.ndarray) else value, what)
-        if len(rows) != 3 or not all(isinstance(r, (list, tuple, np.ndarray)) and len(r) == 3 for r in rows):
+        if len(rows) != n or not all(isinstance(r, (list, tuple, np.ndarray)) and len(r) == n for r in rows):
             lists = all(isinstance(r, (list, tuple, np.ndarray)) for r in rows)
             shape = "rows of lengths " + ", ".join(str(len(r)) for r in rows) if lists else f"{len(rows)} entries"
             raise ParameterError(key, f"must be {what}; got {shape}")
@@ -380,12 +472,37 @@ def _covariance(key: str, value, rule: Rule):
 
 
 def _psp(key: str, value, rule: Rule) -> Tuple[float, ...]:
-    what = f"a non-empty array of at most {rule.size} xi in (0, 1]"
+    what = f"a non-empty array of at most {rule.size} xi in {_interval(rule)}"
     items = _sequence(key, value, what)
     if not 1 <= len(items) <= rule.size:
         raise ParameterError(key, f"must be {what}; got {len(items)} entries")
     element = dataclasses.replace(rule, kind="real")
     return tuple(_real(f"{key}[{i}]", x, element) for i, x in enumerate(items))
+
+
+def _points(key: str, value, rule: Rule) -> Optional[Tuple[float, ...]]:
+    """None (every segment's end), or 1 to ``rule.size`` distinct xi in the interval."""
+    if value is None:
+        return None
+    what = f"a non-empty array of at most {rule.size} xi in {_interval(rule)}"
+    items = _sequence(key, value, what)
+    if not 1 <= len(items) <= rule.size:
+        raise ParameterError(key, f"must be {what}; got {len(items)} entries")
+    element = dataclasses.replace(rule, kind="real")
+    points = tuple(_real(f"{key}[{i}]", x, element) for i, x in enumerate(items))
+    for i, x in enumerate(points):
+        first = points.index(x)
+        if first < i:
+            raise ParameterError(f"{key}[{i}]", f"{x!r} repeats {key}[{first}]; each tracker has its own xi")
+    return points
+
+
+def _segments(key: str, value, rule: Rule) -> Tuple[SegmentParams, ...]:
+    """0 to ``rule.size`` SegmentParams, each checked as a record."""
+    items = _sequence(key, value, f"an array of at most {rule.size} SegmentParams (base first)")
+    if len(items) > rule.size:
+        raise ParameterError(key, f"at most {rule.size} segments are allowed; got {len(items)}")
+    return tuple(check_record(f"{key}[{i}]", segment) for i, segment in enumerate(items))
 
 
 def _waypoints(key: str, value, rule: Rule):
@@ -417,10 +534,13 @@ def _waypoints(key: str, value, rule: Rule):
     return tuple(rows)
 
 
-def check_value(key: str, value) -> Any:
+def check_value(key: str, value, context: Context = None) -> Any:
     """``value`` checked against the rule of ``key`` and returned in the form
-    a record stores (float, int, bool, str, tuples). Raises ParameterError."""
-    rule = rule_for(key)
+    a record stores (float, int, bool, str, tuples). Sizes that depend on the
+    arm (x0, Q, P0: 3N; R: 3M; psp, sensor points: up to N) are those of
+    ``context`` (a Scenario, a Sizes or None for N = M = 1; see
+    :func:`sizes_of`). Raises ParameterError."""
+    rule = sized(rule_for(key), sizes_of(context))
     kind = rule.kind
     if kind == "real":
         return _real(key, value, rule)
@@ -448,17 +568,20 @@ def check_value(key: str, value) -> Any:
         return _covariance(key, value, rule)
     if kind == "psp":
         return _psp(key, value, rule)
+    if kind == "points":
+        return _points(key, value, rule)
+    if kind == "segments":
+        return _segments(key, value, rule)
     if kind == "waypoints":
         return _waypoints(key, value, rule)
     if kind == "x0":
+        lengths = f'"random" or {rule.size} tendon lengths {rule.what} (m)'
         if isinstance(value, str):
             if value != "random":
-                raise ParameterError(key, f'must be "random" or 3 tendon lengths [l1, l2, l3] (m); got {show(value)}')
+                raise ParameterError(key, f"must be {lengths}; got {show(value)}")
             return value
         if not isinstance(value, (list, tuple, np.ndarray)):
-            raise ParameterError(
-                key, f'must be "random" or 3 tendon lengths [l1, l2, l3] (m); got {show(value)} ({kind_of(value)})'
-            )
+            raise ParameterError(key, f"must be {lengths}; got {show(value)} ({kind_of(value)})")
         return _vector(key, value, dataclasses.replace(rule, kind="vector"))
     if kind == "circle":
         period = _real(key, value, rule)
@@ -487,9 +610,10 @@ def _closest(value: str, options) -> str:
 # records: each field by its rule, then the rules that join fields
 
 
-def _check_robot(robot: RobotParams, prefix: str, given) -> None:
-    """q_min < q_max, q0 inside them, and a bend the limits allow of at most
-    MAX_BEND: with lengths in [q_min, q_max] the bend angle
+def _check_limits(robot, prefix: str, given) -> None:
+    """The rules joining one segment's fields (a RobotParams' own d, q0,
+    q_min, q_max, or a SegmentParams'): q_min < q_max, q0 inside them, and a
+    bend the limits allow of at most MAX_BEND: with lengths in [q_min, q_max] the bend angle
     sqrt(2 sum_{i<j} (l_i - l_j)^2) / (3 d) is largest, 2 (q_max - q_min) / (3 d),
     at two lengths on one limit and the third on the other."""
     if robot.q_min >= robot.q_max:
@@ -529,18 +653,50 @@ def _check_obstacle(obstacle: ObstacleSpec, prefix: str, given) -> None:
         )
 
 
-_CROSS_RULES: Dict[str, Callable[[Any, str, Set[str]], None]] = {"robot": _check_robot, "obstacles": _check_obstacle}
+_CROSS_RULES: Dict[str, Callable[[Any, str, Set[str]], None]] = {
+    "robot": _check_limits,
+    "robot.segments": _check_limits,
+    "obstacles": _check_obstacle,
+}
+
+#: The field of a table that sets N or M, and the tables whose sizes follow from it.
+_SIZE_FIELDS: Dict[str, Tuple[str, Tuple[str, ...]]] = {
+    "robot": ("segments", ("sensor", "estimator", "field")),
+    "sensor": ("points", ("estimator",)),
+}
+
+
+def _check_dependents(table: str, result, scenario: Scenario) -> None:
+    """After a change of ``robot.segments`` (N) or ``sensor.points`` (M) to
+    ``result``: the scenario's records whose sizes follow from it still fit.
+    A misfit is named by the changed key."""
+    name, dependents = _SIZE_FIELDS[table]
+    changed = dataclasses.replace(scenario, **{table: result})
+    sizes = sizes_of(changed)
+    for dependent in dependents:
+        try:
+            check_record(dependent, getattr(changed, dependent), sizes)
+        except ParameterError as exc:
+            raise ParameterError(f"{table}.{name}", f"{exc.key} no longer fits: {exc.problem}") from None
 
 
 def _table_of(prefix: str) -> str:
     return re.sub(r"\[\d+\]$", "", prefix)
 
 
-def check_changes(prefix: str, record, changes: Mapping[str, Any]) -> Any:
+def check_changes(prefix: str, record, changes: Mapping[str, Any], context: Context = None) -> Any:
     """``record`` with ``changes`` applied, every changed value checked by
     its rule and the record's cross-field rules checked; ``prefix`` is the
     record's dotted key (``field``, ``obstacles[2]``). Unknown names and
-    refused values raise ParameterError; ``record`` itself never changes."""
+    refused values raise ParameterError; ``record`` itself never changes.
+
+    ``context`` gives N and M for the sized rules (:func:`sizes_of`). When it
+    is the Scenario the record belongs to (a live change), a change of
+    ``robot.segments`` or ``sensor.points`` is also refused if the
+    scenario's x0, Q, P0, R, psp or sensor points no longer fit the new N or
+    M (named by the changed key: ``sensor.points: estimator.R no longer
+    fits: ...``)."""
+    sizes = sizes_of(context)
     table = _table_of(prefix)
     names = [f.name for f in dataclasses.fields(record)]
     values: Dict[str, Any] = {}
@@ -550,23 +706,27 @@ def check_changes(prefix: str, record, changes: Mapping[str, Any]) -> Any:
         if table == "obstacles" and name == "waypoints" and value is None:
             values[name] = None
             continue
-        values[name] = check_value(f"{prefix}.{name}", value)
+        values[name] = check_value(f"{prefix}.{name}", value, sizes)
     result = dataclasses.replace(record, **values)
     cross = _CROSS_RULES.get(table)
     if cross is not None:
         cross(result, prefix, set(changes))
+    if isinstance(context, Scenario) and prefix in _SIZE_FIELDS and _SIZE_FIELDS[prefix][0] in changes:
+        _check_dependents(prefix, result, context)
     return result
 
 
-def check_record(prefix: str, record):
+def check_record(prefix: str, record, context: Context = None):
     """Every field of ``record`` (a RobotParams, ..., an ObstacleSpec)
-    checked and normalised; ``prefix`` as in :func:`check_changes`."""
+    checked and normalised; ``prefix`` and ``context`` as in
+    :func:`check_changes`."""
     expected = _RECORDS.get(_table_of(prefix))
     if expected is None or not isinstance(record, expected):
         name = expected.__name__ if expected else "record"
         article = "an" if name[0] in "AEIOU" else "a"
         raise ParameterError(prefix, f"must be {article} {name}; got {show(record)} ({kind_of(record)})")
-    return check_changes(prefix, record, {f.name: getattr(record, f.name) for f in dataclasses.fields(expected)})
+    fields = {f.name: getattr(record, f.name) for f in dataclasses.fields(expected)}
+    return check_changes(prefix, record, fields, context)
 
 
 def _check_target(target, dt: float):
@@ -601,7 +761,8 @@ def check_run_length(duration: float, dt: float, key: str = "duration") -> None:
 
 def check_scenario(scenario: Scenario) -> Scenario:
     """Every value of ``scenario`` checked by its rule, with the rules that
-    join values (run length, circle period >= dt, at most MAX_OBSTACLES);
+    join values (run length, circle period >= dt, at most MAX_OBSTACLES, the
+    sizes that follow from the robot's N segments and the sensor's M points);
     returns the scenario in normal form (floats, tuples). Raises ParameterError."""
     if not isinstance(scenario, Scenario):
         raise ParameterError("scenario", f"must be a Scenario; got {show(scenario)} ({kind_of(scenario)})")
@@ -609,10 +770,12 @@ def check_scenario(scenario: Scenario) -> Scenario:
         name: check_value(name, getattr(scenario, name))
         for name in ("name", "description", "duration", "dt", "seed", "planner")
     }
-    tables = {
-        name: check_record(name, getattr(scenario, name))
-        for name in ("robot", "estimator", "sensor", "field", "safety")
-    }
+    robot = check_record("robot", scenario.robot)
+    sensor = check_record("sensor", scenario.sensor, Sizes(segments=robot.n_segments))
+    sizes = sizes_of(dataclasses.replace(scenario, robot=robot, sensor=sensor))
+    tables = {"robot": robot, "sensor": sensor}
+    for name in ("estimator", "field", "safety"):
+        tables[name] = check_record(name, getattr(scenario, name), sizes)
     check_run_length(top["duration"], top["dt"])
     obstacles = scenario.obstacles
     if not isinstance(obstacles, (tuple, list)):

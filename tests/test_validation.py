@@ -532,6 +532,15 @@ _NEAR = {
     ),
     ("obstacles", "waypoints"): st.just([[0.0, 0.05, 0.0, 0.09], [2.0, -0.05, 0.0, 0.09]]),
     ("obstacles", "velocity"): _scaled((-0.01, 0.002, 0.0)),
+    ("robot", "segments"): st.lists(
+        st.fixed_dictionaries(
+            {},
+            optional={"d": _scaled(0.0134), "q0": _scaled((0.1, 0.1, 0.1)), "q_min": _scaled(0.08), "q_max": _scaled(0.12)},
+        ),
+        min_size=1,
+        max_size=3,
+    ),
+    ("sensor", "points"): st.lists(st.floats(0.0, 3.0), min_size=1, max_size=3),
 }
 
 
