@@ -238,7 +238,7 @@ def _parse_robot(src, table) -> RobotParams:
             raise ScenarioError(
                 src,
                 f"robot.{name}",
-                "cannot be given together with [[robot.segments]] (each segment block gives its own d, q0, q_min, q_max)",
+                "cannot be given together with [[robot.segments]] (each block gives its segment's d, q0, q_min, q_max)",
             )
     blocks = table["segments"]
     if not isinstance(blocks, list) or not all(isinstance(b, dict) for b in blocks):

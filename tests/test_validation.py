@@ -535,7 +535,12 @@ _NEAR = {
     ("robot", "segments"): st.lists(
         st.fixed_dictionaries(
             {},
-            optional={"d": _scaled(0.0134), "q0": _scaled((0.1, 0.1, 0.1)), "q_min": _scaled(0.08), "q_max": _scaled(0.12)},
+            optional={
+                "d": _scaled(0.0134),
+                "q0": _scaled((0.1, 0.1, 0.1)),
+                "q_min": _scaled(0.08),
+                "q_max": _scaled(0.12),
+            },
         ),
         min_size=1,
         max_size=3,
