@@ -242,9 +242,10 @@ def _parse_robot(src, table) -> RobotParams:
             )
     blocks = table["segments"]
     if not isinstance(blocks, list) or not all(isinstance(b, dict) for b in blocks):
-        raise ScenarioError(
-            src, "robot.segments", f"must be an array of tables ([[robot.segments]] blocks); got {_kind(blocks)}"
-        )
+        got = _kind(blocks)
+        if isinstance(blocks, list):
+            got += " holding " + _kind(next(b for b in blocks if not isinstance(b, dict)))
+        raise ScenarioError(src, "robot.segments", f"must be an array of tables ([[robot.segments]] blocks); got {got}")
     if not 1 <= len(blocks) <= MAX_SEGMENTS:
         raise ScenarioError(
             src, "robot.segments", f"must have 1 to {MAX_SEGMENTS} [[robot.segments]] blocks; got {len(blocks)}"

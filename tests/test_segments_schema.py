@@ -6,6 +6,7 @@ single-segment files of today loading exactly as before."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import io
 import re
@@ -221,7 +222,11 @@ BAD = [
     (NINE, "robot.segments", r"must have 1 to 8 \[\[robot.segments\]\] blocks; got 9$"),
     ("[robot.segments]\nd = 0.01\n", "robot.segments", r"must be an array of tables .*; got a table$"),
     ("[robot]\nsegments = 3\n", "robot.segments", r"must be an array of tables .*; got an integer$"),
-    ("[robot]\nsegments = [1, 2]\n", "robot.segments", r"must be an array of tables .*; got an array$"),
+    (
+        "[robot]\nsegments = [1, 2]\n",
+        "robot.segments",
+        r"must be an array of tables .*; got an array holding an integer$",
+    ),
     ("[robot]\nsegmnts = [1, 2]\n", "robot.segmnts", r"unknown key; did you mean 'segments'"),
     ("[[robot.segments]]\nqmax = 0.1\n", r"robot.segments\[0\].qmax", r"unknown key; did you mean 'q_max'"),
     ("[[robot.segments]]\nradius = 0.01\n", r"robot.segments\[0\].radius", r"unknown key; valid keys: d, q0"),
@@ -491,3 +496,72 @@ def test_rule_text_says_the_sizes_of_its_context():
     assert validation.rule_text("sensor.points", TWO).startswith("1 to 16 distinct numbers xi, each in [0, 2]")
     assert validation.rule_text("robot.segments").startswith("0 to 8 segments")
     assert validation.rule_text("robot.segments[2].d") == validation.rule_text("robot.d")
+
+
+# ---------------------------------------------------------------------------
+# every value of a full three-segment file, made extreme or of the wrong kind
+
+_THREE = Scenario(
+    name="three",
+    robot=RobotParams(segments=(SegmentParams(), SHORT, SegmentParams(d=0.01, q_min=0.09, q_max=0.11))),
+    estimator=EstimatorParams(Q=_diag(9, 1e-10), R=_diag(6, 1e-8), P0=1e-4, x0=(0.1,) * 3 + (0.05,) * 3 + (0.1,) * 3),
+    sensor=SensorParams(points=(1.5, 3.0)),
+    field=FieldParams(psp=default_psp(3)),
+)
+
+
+def _numeric_leaves(value, path=()):
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _numeric_leaves(v, path + (k,))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _numeric_leaves(v, path + (i,))
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        yield path
+
+
+def _dotted(path) -> str:
+    text = ""
+    for part in path:
+        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
+    return text
+
+
+_DOC = tomllib.loads(scenarios.dump_scenario(_THREE))
+_SEGMENT_LEAVES = [
+    p for p in _numeric_leaves(_DOC) if p[0] in ("robot", "estimator", "sensor", "field") and p != ("sensor", "dropout")
+]
+
+
+def test_the_three_segment_document_is_complete():
+    assert parse_scenario(_DOC, "three.toml") == _THREE
+    keys = {_dotted(p) for p in _SEGMENT_LEAVES}
+    assert {"robot.segments[2].q0[1]", "estimator.Q[8][8]", "estimator.R[5][0]", "sensor.points[1]"} <= keys
+    assert {"field.psp[8]", "estimator.x0[8]"} <= keys
+
+
+@pytest.mark.parametrize("bad", [1e300, 5e-324, float("nan"), -1.0, 10.0, "x", True])
+def test_every_value_of_a_three_segment_file_is_checked(bad):
+    """Each numeric value replaced by ``bad``: the file loads into a valid
+    scenario or is refused with one line naming that value's key (or its
+    record's cross-field rule, which names a key of the same record)."""
+    refused = 0
+    for path in _SEGMENT_LEAVES:
+        doc = copy.deepcopy(_DOC)
+        parent = doc
+        for part in path[:-1]:
+            parent = parent[part]
+        parent[path[-1]] = bad
+        key = _dotted(path)
+        try:
+            sc = parse_scenario(doc, "three.toml")
+        except ScenarioError as exc:
+            refused += 1
+            text = str(exc)
+            assert "\n" not in text and text.startswith("three.toml: "), text
+            record = re.sub(r"\.[a-z_0-9]+(\[\d+\])*$", "", re.sub(r"(\[\d+\])+$", "", key))
+            assert exc.key is not None and (key.startswith(exc.key) or exc.key.startswith(record)), (key, text)
+            continue
+        assert validation.check_scenario(sc) == sc
+    assert refused >= len(_SEGMENT_LEAVES) // 3  # most of these values are out of range somewhere
