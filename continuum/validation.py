@@ -70,7 +70,9 @@ __all__ = [
     "MAX_SEGMENTS",
     "MAX_SENSOR_POINTS",
     "Sizes",
+    "Context",
     "sizes_of",
+    "sized",
     "rule_for",
     "rule_text",
     "check_value",
@@ -324,7 +326,7 @@ def rule_text(key: str, context: Context = None) -> str:
     if rule.kind == "points":
         return f"1 to {rule.size} distinct numbers xi, each in {_interval(rule)} (default: every segment's end)"
     if rule.kind == "segments":
-        return f"0 to {rule.size} segments (d, q0, q_min, q_max each), base first (none: one segment of robot's own)"
+        return f"0 to {rule.size} segments of d, q0, q_min, q_max, base first (none: one of the robot's own)"
     if rule.kind == "waypoints":
         return (
             f"1 to {rule.size} rows [t, x, y, z], t strictly increasing in {_interval(rule)} s, "
