@@ -1,15 +1,19 @@
-"""Extended Kalman Filter on the three tendon lengths (eq. 8-13, 22), on filterpy.
+"""Extended Kalman Filter on the tendon lengths (eq. 8-13, 22), on filterpy.
 
-State x = q = (l1, l2, l3) (eq. 10), input u = dq/dt (eq. 11), transition
-x_{k+1} = x_k + dt u_k (eq. 12, so A = I, eq. 16), measurement y = p(q, xi=1)
-(eq. 13) with C = J(q, 1) (eq. 17). Each tick predicts with the input, then
-updates with the measurement linearised at the *predicted* state, as eq. (22)
-is written. filterpy's ``predict_update`` linearises before the prediction, so
-it is not used.
+State x = q, the three tendon lengths of each of N segments, base first (3N,
+eq. 10), input u = dq/dt (eq. 11), transition x_{k+1} = x_k + dt u_k (eq. 12,
+so A = I, eq. 16), measurement y = the positions p(q, xi_j) of the M tracked
+points stacked in sensor order (3M,; eq. 13 is M = 1 at the tip xi = 1 of one
+segment), with C the stacked Jacobians J(q, xi_j) (eq. 17). The trackers
+default to every segment's end (``kinematics.segment_ends``); with fewer
+trackers than segments the state is not observable (``observability_rank``).
+Each tick predicts with the input, then updates with the measurement
+linearised at the *predicted* state, as eq. (22) is written. filterpy's
+``predict_update`` linearises before the prediction, so it is not used.
 
 Optionally (``iterations > 1``) the update is *iterated* (IEKF): it is
 re-linearised at its own result until the step is below ``tol``, each pass
-x_{i+1} = x_pred + K_i (y - g(x_i) - C_i (x_pred - x_i)) with C_i = J(x_i, 1),
+x_{i+1} = x_pred + K_i (y - g(x_i) - C_i (x_pred - x_i)) with C_i = C(x_i),
 K_i from C_i; the first pass is eq. (22) exactly. From a prior of 10 mm
 against a 0.1 mm tracker the single linearised step of eq. (22) leaves about
 1 mm of error while P shrinks to about 0.1 mm, and the filter is
@@ -26,7 +30,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Deque, Optional
+from typing import Deque, Optional, Tuple, Union
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -58,17 +62,20 @@ class Convergence:
     """tip_sigma < sigma_gate, at least MIN_UPDATES updates, windowed_nis < NIS_GATE."""
 
 
-def as_covariance(value, name: str) -> np.ndarray:
-    """A scalar (times I) or a 3x3 array -> a symmetric positive definite 3x3.
+def as_covariance(value, name: str, size: int = 3, meaning: str = "") -> np.ndarray:
+    """A scalar (times I) or a size x size array -> a symmetric positive
+    definite size x size matrix.
 
-    Raises ValueError naming ``name`` for a wrong shape, a non-finite entry,
-    an asymmetric or a not positive definite matrix.
+    Raises ValueError naming ``name`` (and the expected size, explained by
+    ``meaning`` when given) for a wrong shape, a non-finite entry, an
+    asymmetric or a not positive definite matrix.
     """
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
-        arr = float(arr) * np.eye(3)
-    if arr.shape != (3, 3):
-        raise ValueError(f"{name} must be a scalar or a 3x3 matrix; got shape {arr.shape}")
+        arr = float(arr) * np.eye(size)
+    if arr.shape != (size, size):
+        why = f" ({meaning})" if meaning else ""
+        raise ValueError(f"{name} must be a scalar or a {size}x{size} matrix{why}; got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite; got {arr.tolist()}")
     if not np.allclose(arr, arr.T, rtol=1e-9, atol=0.0):
@@ -80,16 +87,67 @@ def as_covariance(value, name: str) -> np.ndarray:
     return arr
 
 
+def _as_state(x0) -> np.ndarray:
+    """The initial estimate: 3N finite tendon lengths, N in 1..MAX_SEGMENTS."""
+    x0 = np.asarray(x0, dtype=float)
+    n_max = kinematics.MAX_SEGMENTS
+    if x0.ndim != 1 or x0.size % 3 != 0 or not (3 <= x0.size <= 3 * n_max):
+        raise ValueError(
+            f"x0 must be 3N tendon lengths (three per segment, N = 1..{n_max} segments, base first); "
+            f"got shape {x0.shape}"
+        )
+    if not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be finite tendon lengths; got {x0}")
+    return x0
+
+
+def _as_offsets(d, n: int) -> Union[float, Tuple[float, ...]]:
+    """The tendon offset(s): one float for every segment, or a tuple of n.
+    One segment always gets a float (so its kinematics runs exactly as the
+    single-segment code)."""
+    try:
+        arr = np.asarray(d, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"d (tendon offset) must be a float or {n} positive numbers of metres; got {d!r}") from None
+    if arr.ndim == 1 and arr.size == n:
+        if not np.all(np.isfinite(arr) & (arr > 0.0)):
+            raise ValueError(f"d (tendon offsets) must be finite positive numbers of metres; got {arr}")
+        return float(arr[0]) if n == 1 else tuple(float(v) for v in arr)
+    if arr.ndim != 0:
+        raise ValueError(f"d must be one float or one per segment ({n}); got shape {arr.shape}")
+    if not (math.isfinite(float(arr)) and float(arr) > 0.0):
+        raise ValueError(f"d (tendon offset) must be a finite positive number of metres; got {float(arr)}")
+    return float(arr)
+
+
+def _as_sensors(sensors, n: int) -> Tuple[float, ...]:
+    """The xi of the tracked points: a non-empty sequence of numbers in [0, n]
+    (default: every segment's end)."""
+    if sensors is None:
+        return kinematics.segment_ends(n)
+    try:
+        xi = np.asarray(sensors, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"sensors must be a sequence of backbone parameters xi in [0, {n}]; got {sensors!r}") from None
+    if xi.ndim != 1 or xi.size == 0:
+        raise ValueError(f"sensors must be a non-empty sequence of xi in [0, {n}]; got shape {xi.shape}")
+    if not (np.all(np.isfinite(xi)) and xi.min() >= 0.0 and xi.max() <= n):
+        raise ValueError(f"sensors must lie in [0, {n}] (0 = base, {n} = tip of {n} segment(s)); got {xi.tolist()}")
+    return tuple(float(v) for v in xi)
+
+
 class TendonEKF:
-    """The pose estimator of section III.B.
+    """The pose estimator of section III.B, for N segments and M trackers.
 
     Parameters
     ----------
-    x0 : initial estimate of the tendon lengths, m.
-    P0, Q, R : covariances (scalar times I, or 3x3), m^2. R is the filter's
-        belief about the tracker and is independent of the simulated noise.
+    x0 : initial estimate of the tendon lengths, (3N,) m, base segment first;
+        N (1..8) is taken from its length.
+    P0, Q : covariances of the state (scalar times I, or 3N x 3N), m^2.
+    R : covariance of the measurement (scalar times I, or 3M x 3M), m^2; the
+        filter's belief about the trackers, independent of the simulated noise.
     dt : tick, s.
-    d : tendon offset, m.
+    d : tendon offset, m: one float (every segment) or N of them.
     nis_window : number of recent ticks the windowed NIS averages over.
     iterations : passes of the measurement update; 1 is eq. (22), more is the
         iterated EKF (stops early once a pass moves the state by < ``tol``).
@@ -97,6 +155,9 @@ class TendonEKF:
         step of 10 um a re-linearisation would move the state by about
         |step|^2 / d = 7e-9 m, a thousandth of the steady-state std; steady-state
         corrections are a few um, so such ticks take one pass.
+    sensors : the xi in [0, N] of the M tracked points, in the order their
+        positions are stacked in z (default: every segment's end, so the tip
+        alone for one segment).
     """
 
     def __init__(
@@ -110,28 +171,33 @@ class TendonEKF:
         nis_window: int = 40,
         iterations: int = 1,
         tol: float = 1e-5,
+        sensors=None,
     ):
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (3,) or not np.all(np.isfinite(x0)):
-            raise ValueError(f"x0 must be 3 finite tendon lengths; got {x0}")
+        x0 = _as_state(x0)
+        n = x0.size // 3
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds; got {dt}")
         if int(iterations) != iterations or iterations < 1:
             raise ValueError(f"iterations must be a whole number >= 1; got {iterations}")
         self.dt = float(dt)
-        self.d = float(d)
+        self.d = _as_offsets(d, n)
         self.iterations = int(iterations)
         self.tol = float(tol)
-        ekf = ExtendedKalmanFilter(dim_x=3, dim_z=3, dim_u=3)
-        ekf.x = x0.reshape(3, 1).copy()
-        ekf.P = as_covariance(P0, "P0").copy()
-        ekf.Q = as_covariance(Q, "Q").copy()
-        ekf.R = as_covariance(R, "R").copy()
-        ekf.F = np.eye(3)
-        ekf.B = self.dt * np.eye(3)
+        self._n = n
+        self._sensors = _as_sensors(sensors, n)
+        # one tracker: a float xi, so one segment takes the single-segment fast path
+        self._xi = self._sensors[0] if len(self._sensors) == 1 else np.array(self._sensors)
+        dim_x, dim_z = 3 * n, 3 * len(self._sensors)
+        ekf = ExtendedKalmanFilter(dim_x=dim_x, dim_z=dim_z, dim_u=dim_x)
+        ekf.x = x0.reshape(dim_x, 1).copy()
+        ekf.P = self._state_covariance(P0, "P0").copy()
+        ekf.Q = self._state_covariance(Q, "Q").copy()
+        ekf.R = self._measurement_covariance(R).copy()
+        ekf.F = np.eye(dim_x)
+        ekf.B = self.dt * np.eye(dim_x)
         self._ekf = ekf
         self.innovation: Optional[np.ndarray] = None
-        """Last innovation y - p(x_pred, 1), m (None before the first update or on dropout)."""
+        """Last innovation y - h(x_pred), (3M,) m (None before the first update or on dropout)."""
         self.nis: Optional[float] = None
         """Last normalised innovation squared y^T S^-1 y (None on dropout)."""
         self._nis_recent: Deque[float] = deque(maxlen=int(nis_window))
@@ -140,6 +206,25 @@ class TendonEKF:
         self.rejected_updates = 0
         """Updates skipped because they would have made the state non-finite."""
 
+    # ---- sizes -----------------------------------------------------------------
+    @property
+    def n_segments(self) -> int:
+        """N, the number of segments (the state holds 3N tendon lengths)."""
+        return self._n
+
+    @property
+    def sensors(self) -> Tuple[float, ...]:
+        """The xi of the M tracked points, in the order of z."""
+        return self._sensors
+
+    def _state_covariance(self, value, name: str) -> np.ndarray:
+        n = self.n_segments
+        return as_covariance(value, name, 3 * n, f"3 per segment, {n} segment{'s' if n > 1 else ''}")
+
+    def _measurement_covariance(self, value) -> np.ndarray:
+        m = len(self._sensors)
+        return as_covariance(value, "R", 3 * m, f"3 per tracked point, {m} point{'s' if m > 1 else ''}")
+
     # ---- parameters, changed live by the app ---------------------------------
     @property
     def Q(self) -> np.ndarray:
@@ -147,7 +232,7 @@ class TendonEKF:
 
     @Q.setter
     def Q(self, value) -> None:
-        self._ekf.Q = as_covariance(value, "Q").copy()
+        self._ekf.Q = self._state_covariance(value, "Q").copy()
 
     @property
     def R(self) -> np.ndarray:
@@ -155,27 +240,50 @@ class TendonEKF:
 
     @R.setter
     def R(self, value) -> None:
-        self._ekf.R = as_covariance(value, "R").copy()
+        self._ekf.R = self._measurement_covariance(value).copy()
 
     # ---- state ---------------------------------------------------------------
     @property
     def x(self) -> np.ndarray:
-        """The estimate of the tendon lengths, (3,), m."""
+        """The estimate of the tendon lengths, (3N,), m."""
         return self._ekf.x[:, 0].copy()
 
     @property
     def P(self) -> np.ndarray:
-        """The estimate's covariance, (3, 3), m^2."""
+        """The estimate's covariance, (3N, 3N), m^2."""
         return self._ekf.P.copy()
 
-    def point(self, xi=1.0) -> np.ndarray:
-        """Eq. (28): the estimated backbone point p(x_hat, xi)."""
+    def point(self, xi=None) -> np.ndarray:
+        """Eq. (28): the estimated backbone point p(x_hat, xi); xi in [0, N]
+        (a float or (K,)), default the tip xi = N."""
+        xi = float(self.n_segments) if xi is None else xi
         return kinematics.position(self._ekf.x[:, 0], xi, self.d)
 
-    def point_covariance(self, xi=1.0) -> np.ndarray:
-        """First-order covariance of the estimated point: J P J^T, m^2."""
+    def point_covariance(self, xi=None) -> np.ndarray:
+        """First-order covariance of the estimated point(s): J P J^T, m^2;
+        xi as in :meth:`point`."""
+        xi = float(self.n_segments) if xi is None else xi
         J = kinematics.jacobian(self._ekf.x[:, 0], xi, self.d)
         return J @ self._ekf.P @ np.swapaxes(J, -1, -2)
+
+    def nees(self, q_true) -> float:
+        """Normalised estimation error squared (x - q)^T P^-1 (x - q) against
+        the true tendon lengths ``q_true`` (3N,); inf when P is singular."""
+        q_true = np.asarray(q_true, dtype=float)
+        if q_true.size != self._ekf.dim_x or not np.all(np.isfinite(q_true)):
+            raise ValueError(f"q_true must have {self._ekf.dim_x} finite entries (3 per segment); got {q_true.ravel()}")
+        err = self._ekf.x[:, 0] - q_true.reshape(-1)
+        try:
+            return float(err @ np.linalg.solve(self._ekf.P, err))
+        except np.linalg.LinAlgError:
+            return math.inf
+
+    def observability_rank(self) -> int:
+        """Rank of the stacked tracker Jacobians at the estimate
+        (``kinematics.observability``): 3N when every tendon length is
+        observable, less with too few trackers (3 for a tip-only tracker on
+        two segments)."""
+        return int(kinematics.observability(self._ekf.x[:, 0], self.d, self._sensors)[1])
 
     def windowed_nis(self) -> Optional[float]:
         """Mean NIS over the last ``nis_window`` updates (None before any)."""
@@ -184,8 +292,8 @@ class TendonEKF:
         return float(sum(self._nis_recent) / len(self._nis_recent))
 
     def tip_sigma(self) -> float:
-        """Std of the estimated tip from P: sqrt of the largest eigenvalue of J P J^T, m."""
-        return float(math.sqrt(max(np.linalg.eigvalsh(self.point_covariance(1.0))[-1], 0.0)))
+        """Std of the estimated tip (xi = N) from P: sqrt of the largest eigenvalue of J P J^T, m."""
+        return float(math.sqrt(max(np.linalg.eigvalsh(self.point_covariance(float(self.n_segments)))[-1], 0.0)))
 
     def convergence(self, sigma_gate: float) -> Convergence:
         """The gate: converged when the tip std is below ``sigma_gate`` (m,
@@ -197,22 +305,39 @@ class TendonEKF:
         return Convergence(tip_sigma=tip_sigma, windowed_nis=wnis, converged=bool(converged))
 
     # ---- one tick ------------------------------------------------------------
-    def step(self, u, z=None) -> None:
-        """Predict with the applied tendon speeds ``u`` (3,), then, if a tip
-        measurement ``z`` (3,) is given, update with it linearised at the
-        predicted state. A tick with ``z=None`` (dropout) only predicts."""
-        u = np.asarray(u, dtype=float).reshape(3, 1)
+    def _as_input(self, u) -> np.ndarray:
+        dim_x = self._ekf.dim_x
+        u = np.asarray(u, dtype=float)
+        if u.size != dim_x:
+            raise ValueError(f"u must be {dim_x} tendon speeds (3 per segment); got shape {u.shape}")
         if not np.all(np.isfinite(u)):
             raise ValueError(f"u must be finite tendon speeds; got {u.ravel()}")
+        return u.reshape(dim_x, 1)
+
+    def _as_measurement(self, z) -> np.ndarray:
+        dim_z = self._ekf.dim_z
+        z = np.asarray(z, dtype=float)
+        what = "tip position" if self._sensors == (float(self.n_segments),) else f"position of the points at xi = {self._sensors}"
+        if z.size != dim_z:
+            raise ValueError(f"z must be the {dim_z} coordinates of the {what} (3 per tracked point); got shape {z.shape}")
+        if not np.all(np.isfinite(z)):
+            raise ValueError(f"z must be a finite {what}; got {z.ravel()}")
+        return z.reshape(dim_z, 1)
+
+    def step(self, u, z=None) -> None:
+        """Predict with the applied tendon speeds ``u`` (3N,), then, if a
+        measurement ``z`` (3M,: the tracked points' positions stacked in
+        sensor order) is given, update with it linearised at the predicted
+        state. A tick with ``z=None`` (dropout) only predicts. A bad u or z
+        raises ValueError before anything changes."""
+        u = self._as_input(u)
+        z = None if z is None else self._as_measurement(z)
         ekf = self._ekf
         ekf.predict(u)
         if z is None:
             self.innovation = None
             self.nis = None
             return
-        z = np.asarray(z, dtype=float).reshape(3, 1)
-        if not np.all(np.isfinite(z)):
-            raise ValueError(f"z must be a finite tip position; got {z.ravel()}")
         x_prior, P_prior = ekf.x.copy(), ekf.P.copy()
         try:
             nu, S = self._update(z, x_prior, P_prior)
@@ -254,7 +379,9 @@ class TendonEKF:
         return nu, S
 
     def _hx(self, x):
-        return kinematics.position(x[:, 0], 1.0, self.d).reshape(3, 1)
+        """The tracked points' positions at state x (3N, 1), stacked: (3M, 1)."""
+        return kinematics.position(x[:, 0], self._xi, self.d).reshape(self._ekf.dim_z, 1)
 
     def _hjacobian(self, x):
-        return kinematics.jacobian(x[:, 0], 1.0, self.d)
+        """Their stacked Jacobians, (3M, 3N)."""
+        return kinematics.jacobian(x[:, 0], self._xi, self.d).reshape(self._ekf.dim_z, self._ekf.dim_x)

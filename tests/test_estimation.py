@@ -119,10 +119,11 @@ def test_bad_measurement_or_input_is_rejected_and_state_unchanged():
         ekf.step(np.zeros(3), [0.0, np.nan, 0.1])
     with pytest.raises(ValueError, match="u must be finite"):
         ekf.step([np.inf, 0, 0], None)
-    # the rejected u left nothing behind; the rejected z came after a predict
+    # both are checked before the predict: neither left anything behind
     assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))
-    np.testing.assert_allclose(ekf.x, x, atol=1e-15)
-    np.testing.assert_allclose(ekf.P, P + 1e-10 * np.eye(3), rtol=1e-12)  # one predict: P + Q
+    np.testing.assert_array_equal(ekf.x, x)
+    np.testing.assert_array_equal(ekf.P, P)
+    assert (ekf.updates, ekf.nis) == (0, None)
 
 
 def test_convergence_gate_follows_its_definition():
