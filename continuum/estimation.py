@@ -317,9 +317,12 @@ class TendonEKF:
     def _as_measurement(self, z) -> np.ndarray:
         dim_z = self._ekf.dim_z
         z = np.asarray(z, dtype=float)
-        what = "tip position" if self._sensors == (float(self.n_segments),) else f"position of the points at xi = {self._sensors}"
+        if self._sensors == (float(self.n_segments),):
+            what = "tip position"
+        else:
+            what = f"position of the points at xi = {self._sensors}"
         if z.size != dim_z:
-            raise ValueError(f"z must be the {dim_z} coordinates of the {what} (3 per tracked point); got shape {z.shape}")
+            raise ValueError(f"z must be the {dim_z} coordinates of the {what} (3 per tracked point); got {z.shape}")
         if not np.all(np.isfinite(z)):
             raise ValueError(f"z must be a finite {what}; got {z.ravel()}")
         return z.reshape(dim_z, 1)

@@ -46,6 +46,39 @@ def test_one_tick_equals_eq_22():
     np.testing.assert_allclose(ekf.P, P_ref, rtol=1e-6, atol=1e-20)
 
 
+# x, diag(P) and the NIS after six ticks (the third a dropout) of the single-segment
+# filter as it was before N segments, recorded as hex floats
+GOLDEN_ONE_SEGMENT = {
+    1: (
+        ["0x1.9814e6f0db602p-4", "0x1.9922585975069p-4", "0x1.987662d828715p-4"],
+        ["0x1.359232e52e935p-29", "0x1.375bf480ba92ep-29", "0x1.366510885283dp-29"],
+        "0x1.5c0f9bba3431ap+3",
+    ),
+    5: (
+        ["0x1.99548745b764dp-4", "0x1.9a5924ff3bea4p-4", "0x1.99b21e5c57424p-4"],
+        ["0x1.35b61bff0c60bp-29", "0x1.35cfebdee45dfp-29", "0x1.35ca2cced77dap-29"],
+        "0x1.8f88a784b9a67p+1",
+    ),
+}
+
+
+@pytest.mark.parametrize("iterations", [1, 5])
+def test_one_segment_matches_its_golden_values(iterations):
+    rng = np.random.default_rng(42)
+    ekf = TendonEKF([0.097, 0.104, 0.1], np.diag([4e-6, 1e-6, 2e-6]), 1e-10, 1e-8, DT, D, iterations=iterations)
+    q = np.array([0.1, 0.1, 0.1])
+    for k in range(6):
+        u = rng.normal(0, 0.004, 3)
+        q = q + DT * u
+        z = None if k == 2 else K.position(q, 1.0, D) + rng.normal(0, 1e-4, 3)
+        ekf.step(u, z)
+    x, p_diag, nis = GOLDEN_ONE_SEGMENT[iterations]
+    np.testing.assert_allclose(ekf.x, [float.fromhex(v) for v in x], rtol=1e-13, atol=0)
+    np.testing.assert_allclose(np.diag(ekf.P), [float.fromhex(v) for v in p_diag], rtol=1e-10, atol=0)
+    assert ekf.nis == pytest.approx(float.fromhex(nis), rel=1e-10)
+    assert (ekf.n_segments, ekf.sensors, ekf.updates) == (1, (1.0,), 5)
+
+
 def test_iterated_update_is_gauss_newton_on_the_map_problem():
     """iterations > 1: the result x satisfies the IEKF fixed point
     x = x_pred + K(x) (y - g(x) - C(x) (x_pred - x)), checked independently."""

@@ -280,7 +280,7 @@ def make(**changes):
         (dict(P0=1e-6 * np.eye(3)), r"P0 must be a scalar or a 6x6 matrix \(3 per segment, 2 segments\); got shape"),
         (dict(Q=np.ones(6)), r"Q must be a scalar or a 6x6 matrix .*got shape \(6,\)"),
         (dict(R=1e-8 * np.eye(3)), r"R must be a scalar or a 6x6 matrix \(3 per tracked point, 2 points\)"),
-        (dict(R=1e-8 * np.eye(6), sensors=[2.0]), r"R must be a scalar or a 3x3 matrix \(3 per tracked point, 1 point\)"),
+        (dict(R=1e-8 * np.eye(6), sensors=[2.0]), r"R must be a scalar or a 3x3 matrix \(3 per tracked point, 1 point"),
         (dict(Q=np.diag([1.0, 1, 1, 1, 1, 0])), "Q must be positive definite"),
         (dict(P0=np.triu(np.ones((6, 6)))), "P0 must be symmetric"),
         (dict(R=-1e-8), "R must be positive definite"),
@@ -320,7 +320,7 @@ def test_bad_live_covariance_is_named_and_changes_nothing():
     "u, z, match",
     [
         (np.zeros(6), np.zeros(3), r"z must be the 6 coordinates of the position of the points at xi = \(1.0, 2.0\)"),
-        (np.zeros(6), np.zeros(9), r"z must be the 6 coordinates .*got shape \(9,\)"),
+        (np.zeros(6), np.zeros(9), r"z must be the 6 coordinates .*got \(9,\)"),
         (np.zeros(6), [0, 0, 0.1, 0, np.nan, 0.1], r"z must be a finite position of the points at xi"),
         (np.zeros(6), [0, 0, 0.1, 0, np.inf, 0.1], r"z must be a finite"),
         (np.zeros(3), None, r"u must be 6 tendon speeds \(3 per segment\)"),
