@@ -44,6 +44,7 @@ exactly the single-segment results.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Tuple
 
@@ -448,7 +449,29 @@ def _local_bend(qs, ds, k, u):
 
 def _base_frames(qs, ds):
     """Rotation R (..., N+1, 3, 3) and origin o (..., N+1, 3) of each segment's
-    base frame in the arm's base frame; entry N is the tip's (twist-free) frame."""
+    base frame in the arm's base frame; entry N is the tip's (twist-free) frame.
+
+    For one configuration the frames are remembered (a planner and the filter
+    ask for points of the same estimate many times a tick); the cached arrays
+    are read-only."""
+    if qs.ndim == 2:
+        return _base_frames_of_one(qs.tobytes(), ds.tobytes())
+    return _compose_base_frames(qs, ds)
+
+
+@functools.lru_cache(maxsize=64)
+def _base_frames_of_one(q_bytes: bytes, ds_bytes: bytes):
+    """:func:`_compose_base_frames` of one configuration, keyed by its exact bytes."""
+    ds = np.frombuffer(ds_bytes, dtype=float)
+    qs = np.frombuffer(q_bytes, dtype=float).reshape(ds.size, 3)
+    R, o = _compose_base_frames(qs, ds)
+    R.flags.writeable = False
+    o.flags.writeable = False
+    return R, o
+
+
+def _compose_base_frames(qs, ds):
+    """The product of the twist-free end frames, segment after segment (see :func:`_base_frames`)."""
     n = qs.shape[-2]
     ones = np.ones(n)
     a, b, s = _local_bend(qs, ds, np.arange(n), ones)  # (..., N) at each segment's end
@@ -596,19 +619,45 @@ def jacobian(q, xi=1.0, d=DEFAULT_D):
     p = o[..., k, :] + _rotate(R[..., k, :, :], _position_from_bend(*bend))  # (..., K, 3)
     J = np.zeros(p.shape[:-1] + (3, 3 * n))
     own = R[..., k, :, :] @ (_position_derivative(*bend) * u[:, None, None]) @ M[k]  # (..., K, 3, 3)
+    moves, omega = _end_motions(qs, ds, R)  # (..., N, 3, 3) each
     for j in range(n):
         on_j = k == j
         J[..., on_j, :, 3 * j : 3 * j + 3] = own[..., on_j, :, :]
         above = k > j
         if not above.any():
             continue
-        a_end, b_end, s_end = _local_bend(qs, ds, np.array([j]), np.ones(1))  # (..., 1)
-        R_j = R[..., j : j + 1, :, :]  # (..., 1, 3, 3)
-        moves = R_j @ _position_derivative(a_end, b_end, s_end) @ M[j]  # (..., 1, 3, 3)
-        omega = R_j @ _end_angular_jacobian(a_end, b_end, M[j])  # (..., 1, 3, 3)
         lever = p[..., above, :] - o[..., j + 1 : j + 2, :]  # (..., K_above, 3)
-        J[..., above, :, 3 * j : 3 * j + 3] = moves + np.cross(omega, lever[..., :, None], axis=-2)
+        # column c gets w_c x lever = -[lever]x w_c
+        J[..., above, :, 3 * j : 3 * j + 3] = moves[..., j : j + 1, :, :] - _skew(lever) @ omega[..., j : j + 1, :, :]
     return _squeeze_point_axis(J, xi, 2)
+
+
+def _end_motions(qs, ds, R):
+    """How each segment's end frame moves with that segment's tendons, in the
+    arm's base frame: the end point's velocity columns R_j J_j(q_j, 1) and the
+    angular-velocity columns R_j w (:func:`_end_angular_jacobian`), (..., N, 3, 3)
+    each; remembered for one configuration, like :func:`_base_frames`."""
+    if qs.ndim == 2:
+        return _end_motions_of_one(qs.tobytes(), ds.tobytes())
+    return _compute_end_motions(qs, ds, R)
+
+
+@functools.lru_cache(maxsize=64)
+def _end_motions_of_one(q_bytes: bytes, ds_bytes: bytes):
+    ds = np.frombuffer(ds_bytes, dtype=float)
+    qs = np.frombuffer(q_bytes, dtype=float).reshape(ds.size, 3)
+    moves, omega = _compute_end_motions(qs, ds, _base_frames_of_one(q_bytes, ds_bytes)[0])
+    moves.flags.writeable = False
+    omega.flags.writeable = False
+    return moves, omega
+
+
+def _compute_end_motions(qs, ds, R):
+    n = qs.shape[-2]
+    a, b, s = _local_bend(qs, ds, np.arange(n), np.ones(n))  # (..., N) at each segment's end
+    M = _bend_matrix(ds)  # (N, 3, 3)
+    R_j = R[..., :n, :, :]
+    return R_j @ _position_derivative(a, b, s) @ M, R_j @ _end_angular_jacobian(a, b, M)
 
 
 def _jacobian_scalar(l1, l2, l3, xi, d):
