@@ -132,7 +132,21 @@ def _as_d(d) -> float:
 
 
 def _as_ds(d, n: int) -> np.ndarray:
-    """The tendon offset of each of n segments, (n,): d is one float or n of them."""
+    """The tendon offset of each of n segments, (n,): d is one float or n of them
+    (read-only when d is a tuple: those are remembered, as a scenario's are)."""
+    if isinstance(d, tuple) and all(type(v) is float for v in d):
+        return _checked_ds_tuple(d, n)
+    return _checked_ds(d, n)
+
+
+@functools.lru_cache(maxsize=64)
+def _checked_ds_tuple(d: Tuple[float, ...], n: int) -> np.ndarray:
+    ds = _checked_ds(d, n)
+    ds.flags.writeable = False
+    return ds
+
+
+def _checked_ds(d, n: int) -> np.ndarray:
     if np.ndim(d) == 0:
         return np.full(n, _as_d(d))
     try:
