@@ -31,6 +31,12 @@ class Actions(Protocol):
     def paper_preset(self) -> None:
         """Set what ``continuum-sim --paper`` sets (Table I, one EKF pass, planner paper)."""
 
+    def toggle_pause(self) -> None:
+        """Pause if running, run if paused (the space key)."""
+
+    def camera_preset(self, client: viser.ClientHandle, key: str) -> None:
+        """Set ``client``'s camera to a preset (a value of :data:`app.scene.PRESETS`)."""
+
     def step_once(self) -> None:
         """Pause and advance exactly one tick."""
 

@@ -252,6 +252,19 @@ class App:
         for key, value in PAPER_VALUES.items():
             self.gui.sliders[key].set(value)
 
+    def toggle_pause(self) -> None:
+        """Pause if running, run if paused (the space key); the Pause box shows it."""
+        paused = self.controls.update(paused=not self.controls.settings.paused).paused
+        self.gui.show_paused(paused)
+
+    def camera_preset(self, client: viser.ClientHandle, key: str) -> None:
+        """Set ``client``'s camera to a preset (:meth:`app.scene.SceneView.apply_preset`);
+        an unknown one is reported."""
+        try:
+            self.scene.apply_preset(client, key)
+        except ValueError as exc:
+            self._report("camera", exc)
+
     def step_once(self) -> None:
         """Pause and advance exactly one tick."""
         self.controls.command("step")
@@ -327,7 +340,8 @@ class App:
         :func:`app.screenshots.save_render` for what it raises)."""
         if threading.current_thread() is self.loop:
             raise RuntimeError("screenshot() must not run on the loop thread")
-        return screenshots.save_render(client, self.output_dir, timeout)
+        hide = self.scene.gizmos_hidden if self.controls.settings.clean_screenshots else None
+        return screenshots.save_render(client, self.output_dir, timeout, hide)
 
     def screenshot_for(
         self, client: viser.ClientHandle, timeout: float = SCREENSHOT_TIMEOUT
@@ -379,6 +393,7 @@ class App:
     def _rebuild_world(self) -> None:
         """After a reset or a new scenario: fresh obstacle gizmos and target."""
         sim = self.sim
+        self.scene.frame_scenario(sim.scenario)
         self.obstacle_uids = [self._new_uid() for _ in sim.obstacle_info()]
         target, _ = sim.current_target()
         has_target = sim.scenario.target is not None and (
@@ -560,6 +575,7 @@ class App:
             show_shells=keep.show_shells,
             link_R=keep.link_R,
             loop=keep.loop,
+            clean_screenshots=keep.clean_screenshots,
         )
         self.controls.replace_settings(s)
         self._applied = s
@@ -838,6 +854,8 @@ class App:
             rate, 1 / self.dt, _mean_ms(self.step_times), _mean_ms(self.scene_times), 1000 * worst, late
         )
         head = readouts.header(self.scenario_name, self._applied.planner, self._applied.paused)
+        flag = readouts.collision_flag(self.last_tick, self.obstacle_uids)
+        head = f"{flag}\n\n{head}" if flag else head
         rec = self._recording
         return readouts.readout_markdown(
             head,

@@ -76,6 +76,8 @@ class Settings:
     """Keep the filter's R at the tracker's sigma^2 when sigma changes."""
     loop: bool = False
     """Restart the run by itself at the end of the scenario's duration."""
+    clean_screenshots: bool = True
+    """Hide the gizmos while a screenshot renders."""
 
 
 #: The settings the simulation holds (the rest are the panel's own: view, pause, link, loop).

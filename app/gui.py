@@ -16,7 +16,7 @@ typed into boxes and applied on Enter (:class:`~app.widgets.NumberField`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Mapping, Optional, Sequence
+from typing import Any, Callable, Dict, Literal, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import viser
@@ -28,6 +28,7 @@ from . import readouts as ro
 from .actions import Actions
 from .controls import Settings
 from .palette import tendon_hex
+from .scene import PRESETS, legend_html
 from .widgets import InputGate, NumberField, VectorField, on_checked, set_value
 
 __all__ = ["Gui", "build_gui", "NUMBER_FIELDS", "POSITION_RANGE_MM", "VELOCITY_RANGE_MM_S", "HINTS", "TABS"]
@@ -100,6 +101,13 @@ class Gui:
     show_tendons: viser.GuiCheckboxHandle
     show_arrows: viser.GuiCheckboxHandle
     show_shells: viser.GuiCheckboxHandle
+    clean_screenshots: viser.GuiCheckboxHandle
+    presets: Dict[str, viser.GuiButtonHandle]
+    """The camera preset buttons by label (:data:`app.scene.PRESETS`)."""
+    legend: viser.GuiHtmlHandle
+    keys: viser.GuiMarkdownHandle
+    shortcuts: Dict[str, Any]
+    """The keyboard commands by hotkey (:data:`SHORTCUTS`)."""
     screenshot: viser.GuiButtonHandle
     record: viser.GuiButtonHandle
     stop: viser.GuiButtonHandle
@@ -442,16 +450,67 @@ def _obstacles_folder(gui: viser.GuiApi, actions: Actions) -> Dict[str, Any]:
 
 
 #: The View folder's checkboxes: setting -> label.
-VIEW_CHECKBOXES = {"show_tendons": "Tendons", "show_arrows": "Velocity arrows", "show_shells": "rho0 shells"}
+VIEW_CHECKBOXES = {
+    "show_tendons": "Tendons",
+    "show_arrows": "Velocity arrows",
+    "show_shells": "rho0 shells",
+    "clean_screenshots": "Screenshots without gizmos",
+}
+#: The keyboard shortcuts: viser hotkey -> (what it does, how the panel names the key).
+SHORTCUTS: Dict[Literal["space", "arrowright", "R", "S"], Tuple[str, str]] = {
+    "space": ("pause / run", "Space"),
+    "arrowright": ("single step", "→"),
+    "R": ("reset", "R"),
+    "S": ("screenshot", "S"),
+}
+
+
+def shortcuts_markdown() -> str:
+    """The list of keyboard shortcuts the View folder shows."""
+    return "**Keys** (scene focused): " + " · ".join(f"`{key}` {what}" for what, key in SHORTCUTS.values())
 
 
 def _view_folder(gui: viser.GuiApi, actions: Actions, s: Settings) -> Dict[str, Any]:
-    """View (closed at first): what the scene draws."""
+    """View (closed at first): what the scene draws, the camera presets, the
+    legend and the keyboard shortcuts."""
     with gui.add_folder("View", expand_by_default=False):
         boxes = {key: gui.add_checkbox(label, initial_value=getattr(s, key)) for key, label in VIEW_CHECKBOXES.items()}
+        presets = {
+            label: gui.add_button(label, icon=viser.Icon.CAMERA, hint=f"this browser's camera: {label.lower()}")
+            for label in PRESETS
+        }
+        legend = gui.add_html(legend_html())
+        keys = gui.add_markdown(shortcuts_markdown())
     for key, handle in boxes.items():
         on_checked(handle, _setter(actions, key))
-    return boxes
+    for label, button in presets.items():
+
+        def chosen(event, key=PRESETS[label]) -> None:
+            if event.client is not None:
+                actions.camera_preset(event.client, key)
+
+        button.on_click(chosen)
+    return {**boxes, "presets": presets, "legend": legend, "keys": keys}
+
+
+def _shortcuts(gui: viser.GuiApi, actions: Actions) -> Dict[Any, Any]:
+    """The keyboard shortcuts of :data:`SHORTCUTS`, as viser commands with hotkeys
+    (also in viser's command palette, Ctrl/Cmd+K)."""
+    handles = {key: gui.add_command(what.capitalize(), hotkey=key) for key, (what, _) in SHORTCUTS.items()}
+
+    def screenshot(event) -> None:
+        if event.client is not None:
+            actions.screenshot_for(event.client)
+
+    callbacks = {
+        "space": lambda event: actions.toggle_pause(),
+        "arrowright": lambda event: actions.step_once(),
+        "R": lambda event: actions.reset(),
+        "S": screenshot,
+    }
+    for key, handle in handles.items():
+        handle.on_trigger(callbacks[key])
+    return handles
 
 
 #: The note shown instead of an empty clearance plot.
@@ -514,6 +573,7 @@ HINTS = {
     "show_tendons": "draw the three tendons in their plot colours",
     "show_arrows": "draw the attractive and repulsive velocities",
     "show_shells": "draw each obstacle's rho0 influence shell",
+    "clean_screenshots": "hide the gizmos while a screenshot renders",
 }
 
 
@@ -541,6 +601,7 @@ def build_gui(
     with tab["Scene"]:
         obstacles = _obstacles_folder(gui, actions)
         view = _view_folder(gui, actions, settings)
+        shortcuts = _shortcuts(gui, actions)
     with tab["Plots"]:
         plots = _plots_folder(gui)
     with tab["Numbers"]:
@@ -558,5 +619,6 @@ def build_gui(
         readouts=readouts,
         tabs=tabs,
         gate=InputGate.install(server),
+        shortcuts=shortcuts,
         **handles,
     )

@@ -17,6 +17,7 @@ __all__ = [
     "HistoryRow",
     "duration",
     "header",
+    "collision_flag",
     "loop_rows",
     "tick_rows",
     "obstacle_rows",
@@ -94,6 +95,16 @@ def _mm_list(values, fmt: str = ".2f") -> str:
 def header(scenario_name: str, planner: str, paused: bool) -> str:
     """The first line: scenario, planner, running or paused."""
     return f"**{scenario_name}** · planner `{planner}` · {'paused' if paused else 'running'}"
+
+
+def collision_flag(tick, uids: Sequence[int]) -> str:
+    """A line that flags a collision in progress (naming the obstacles that
+    touch the true body), or "" when there is none (or no tick yet)."""
+    if tick is None or not tick.collision:
+        return ""
+    hit = np.asarray(tick.obstacle_clearances, dtype=float) < 0.0
+    names = ", ".join(str(u) for u, h in zip(uids, hit, strict=False) if h) or "?"
+    return f"🟥 **COLLISION**: obstacle {names} touches the body"
 
 
 def loop_rows(loop: LoopNumbers) -> Sequence[str]:

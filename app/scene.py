@@ -1,18 +1,26 @@
 """The 3-D scene: what is drawn and how one tick updates it.
 
 Names follow viser's examples: ``/robot/truth``, ``/robot/estimate``,
-``/robot/estimate/psp``, ``/sensor/tip``, ``/target`` (a gizmo) with
-``/target/dot``, ``/obstacles/<uid>`` (a gizmo) with ``/sphere`` and
-``/shell`` under it. Geometry comes from :mod:`continuum.viz`; the update
-only assigns properties, and viser sends only the ones whose value changed.
-All methods except the gizmo callbacks run on the loop thread; the gizmo
-callbacks only call an :class:`~app.actions.Actions`.
+``/robot/estimate/psp``, ``/robot/contact`` (red over the touching rings),
+``/sensor/tip``, ``/target`` (``/target/dot``, ``/target/marker``),
+``/obstacles/<uid>`` with ``/sphere``, ``/shell`` and ``/xray`` (a label
+drawn over whatever hides the obstacle). The gizmos that move the target and
+the obstacles live apart, under ``/gizmos``, so that a screenshot can hide
+them all at once (:meth:`SceneView.gizmos_hidden`) and leave the objects.
+Geometry comes from :mod:`continuum.viz`; the update only assigns
+properties, and viser sends only the ones whose value changed. All methods
+run on the loop thread except the gizmo and camera callbacks (which only call
+an :class:`~app.actions.Actions` or set one browser's camera) and
+:meth:`SceneView.gizmos_hidden` (a screenshot thread).
 """
 
 from __future__ import annotations
 
+import contextlib
+import threading
+import time
 from collections import deque
-from typing import Any, Dict, Optional, Sequence, Tuple, cast
+from typing import Any, Dict, Iterator, Optional, Sequence, Set, Tuple, cast
 
 import numpy as np
 import viser
@@ -22,34 +30,46 @@ from continuum import kinematics, viz
 from .actions import Actions
 from .palette import TENDON_COLOURS
 
-__all__ = ["SceneView", "INITIAL_CAMERA", "LEGEND"]
+__all__ = ["SceneView", "INITIAL_CAMERA", "LEGEND", "PRESETS", "gizmo_scale", "legend_html"]
 
-# colours (RGB 0-255)
+# colours (RGB 0-255), all readable on the white background
 TRUTH = (52, 120, 196)
 GHOST = (255, 140, 26)
-PSP = (235, 235, 235)
-PSP_ACTIVE = (255, 221, 0)
+PSP = (70, 70, 90)
+PSP_ACTIVE = (0, 170, 170)
 MEAS = (216, 27, 160)
-TARGET = (230, 20, 20)
+TARGET = (20, 150, 60)
 OBSTACLE = (90, 90, 100)
 OBSTACLE_HIT = (220, 30, 30)
+CONTACT = (230, 0, 0)
 SHELL = (150, 160, 190)
 V_ATT = (20, 170, 60)
-V_REP = (220, 40, 40)
+V_REP = (130, 50, 200)
 
-#: What the scene's colours mean, (colour, words), for the panel's and the player's legend.
+#: What each colour means (the View folder's legend): colour, what.
 LEGEND = (
-    (TRUTH, "true arm"),
-    (GHOST, "estimated arm (EKF)"),
-    (MEAS, "measured tip"),
+    (TRUTH, "true body"),
+    (GHOST, "estimated body (translucent)"),
+    (CONTACT, "body touching an obstacle (collision)"),
+    (OBSTACLE, "obstacle (red while it touches)"),
+    (SHELL, "rho0 influence shell"),
+    (PSP, "PSP collars (active one teal)"),
+    (MEAS, "measured tip and its trail"),
     (TARGET, "target"),
-    (OBSTACLE, "obstacle"),
-    (OBSTACLE_HIT, "obstacle in collision"),
-    (PSP_ACTIVE, "active control point"),
     (V_ATT, "attractive velocity"),
     (V_REP, "repulsive velocity"),
     *((c, f"tendon {i + 1}") for i, c in enumerate(TENDON_COLOURS)),
 )
+
+#: Camera presets (View folder): label -> key of :func:`continuum.viz.camera_presets`.
+PRESETS = {
+    "Front": "front",
+    "Side": "side",
+    "Top": "top",
+    "Along the path": "path",
+    "Whole scenario": "scenario",
+    "Follow the closest approach": "follow",
+}
 
 #: A view of the 10 cm arm, its target and an obstacle crossing its middle.
 INITIAL_CAMERA: Dict[str, Any] = {
@@ -65,7 +85,32 @@ GHOST_SCALE = 1.2  # the ghost is drawn slightly fatter so it wraps the truth
 TRAIL = 30  # measured tips kept in the trail
 ARROW_SCALE = 4.0  # s: a 5 mm/s velocity is a 2 cm arrow
 ARROW_MAX = 0.05  # m
-GIZMO_SCALE = 0.025
+ARROW_MIN = 0.012  # m: any arrow drawn is at least this long (a readable head and shaft)
+GIZMO_PER_RADIUS = 1.5  # a gizmo's arrows reach 1.5 radii: less than the object's diameter
+CONTACT_SCALE = 1.04  # the contact overlay wraps the body
+FOLLOW_PERIOD = 0.2  # s between camera moves of "follow the closest approach"
+RENDER_SETTLE = 0.3  # s for a browser to apply the hidden gizmos before it renders
+
+
+def gizmo_scale(radius: float) -> float:
+    """The size of the gizmo that moves an object of ``radius`` (m): its
+    arrows end GIZMO_PER_RADIUS radii from the centre, inside the object's
+    diameter."""
+    return GIZMO_PER_RADIUS * float(radius)
+
+
+def _hex(color) -> str:
+    return "#" + "".join(f"{int(c):02x}" for c in color)
+
+
+def legend_html() -> str:
+    """The legend as HTML: one swatch and one line per colour of :data:`LEGEND`."""
+    rows = "".join(
+        f'<div><span style="display:inline-block;width:0.9em;height:0.9em;margin-right:0.4em;'
+        f'background:{_hex(c)};border:1px solid #888;vertical-align:middle"></span>{what}</div>'
+        for c, what in LEGEND
+    )
+    return f'<div style="font-size:0.8em;line-height:1.35;padding:0 0.5em">{rows}</div>'
 
 
 def _point(p) -> Tuple[float, float, float]:
@@ -95,9 +140,16 @@ def _set_up_view(server: viser.ViserServer) -> None:
 def _arrow(scene: viser.SceneApi, name: str, color) -> viser.ArrowsHandle:
     """A hidden velocity arrow (shown and placed by :meth:`SceneView.update`)."""
     return scene.add_arrows(
-        name, np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]], color, shaft_radius=0.0012, head_radius=0.0028,
-        head_length=0.006, visible=False,
+        name, np.zeros((1, 2, 3)) + [[[0, 0, 0], [0, 0, 1e-4]]], color, shaft_radius=0.0016, head_radius=0.0038,
+        head_length=0.0075, visible=False,
     )  # fmt: skip
+
+
+def _target_marker(size: float) -> np.ndarray:
+    """A 3-D star of four diagonals (not along the gizmo's axes, no ring) of
+    half-length ``size``, as line segments (4, 2, 3)."""
+    diag = np.array([[1, 1, 1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1]], dtype=float) / np.sqrt(3.0)
+    return np.stack([-size * diag, size * diag], axis=1)
 
 
 class SceneView:
@@ -121,6 +173,12 @@ class SceneView:
             "/robot/estimate", viz.tube_vertices(pts, robot.radius * GHOST_SCALE, N_SIDES), self._faces,
             color=GHOST, opacity=0.35, side="double", cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
+        self.contact = scene.add_mesh_simple(
+            "/robot/contact", viz.tube_vertices(pts, robot.radius * CONTACT_SCALE, N_SIDES, caps=False),
+            self._faces[: 2 * N_SIDES], color=CONTACT, cast_shadow=False, receive_shadow=False, visible=False,
+        )  # fmt: skip
+        self.contact_rings = np.zeros(N_POINTS, bool)
+        """Which rings of the true body touched an obstacle at the last update."""
         self.tendons = scene.add_line_segments(
             "/robot/truth/tendons",
             self._tendon_segments(q0),
@@ -141,10 +199,19 @@ class SceneView:
         self._trail: deque = deque(maxlen=TRAIL)
         self.v_att = _arrow(scene, "/robot/estimate/v_att", V_ATT)
         self.v_rep = _arrow(scene, "/robot/estimate/v_rep", V_REP)
+        self.gizmos = scene.add_frame("/gizmos", show_axes=False)
+        """The parent of every gizmo: hidden during a screenshot."""
+        self._hide_lock = threading.Lock()
+        self._hidden = 0
         self.target: Optional[viser.TransformControlsHandle] = None
+        self.target_frame: Optional[viser.FrameHandle] = None
         self.obstacles: Dict[int, dict] = {}
         self._shell_unit = viz.sphere_wireframe(1.0)
         self.rho0 = float(rho0)
+        self.presets: Dict[str, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._followers: Set[int] = set()
+        self._follow_lock = threading.Lock()
+        self._last_follow = 0.0
 
     # ---- building -------------------------------------------------------------
     def _tendon_segments(self, q) -> np.ndarray:
@@ -166,7 +233,7 @@ class SceneView:
             "/robot/estimate/psp",
             segs,
             np.tile(np.array(PSP, np.uint8), (len(segs), 2, 1)),
-            thickness=3.0,
+            thickness=3.5,
             thickness_units="screen",
             visible=n > 0,
         )
@@ -174,26 +241,25 @@ class SceneView:
         self._psp_colors_key = None
 
     def set_target(self, position, visible: bool = True) -> None:
-        """Create (or move) the target gizmo."""
+        """Create (or move) the target marker and its gizmo (translation only)."""
         if self.target is None:
-            self.target = self.server.scene.add_transform_controls(
-                "/target",
-                scale=GIZMO_SCALE,
+            scene = self.server.scene
+            size = float(self.robot.radius)
+            self.target_frame = scene.add_frame("/target", show_axes=False, position=_point(position))
+            scene.add_icosphere(
+                "/target/dot", radius=0.0025, color=TARGET, subdivisions=2, cast_shadow=False, receive_shadow=False
+            )
+            # the dot is hidden inside the tip once reached: the star's ends stay visible
+            scene.add_line_segments(
+                "/target/marker", _target_marker(1.6 * size), TARGET, thickness=3.0, thickness_units="screen"
+            )
+            self.target = scene.add_transform_controls(
+                "/gizmos/target",
+                scale=gizmo_scale(size),
                 disable_rotations=True,
                 depth_test=False,
                 opacity=0.8,
-                position=tuple(position),
-            )
-            self.server.scene.add_icosphere(
-                "/target/dot", radius=0.0025, color=TARGET, subdivisions=2, cast_shadow=False, receive_shadow=False
-            )
-            # the dot is hidden inside the tip once reached: a red ring around it stays visible
-            self.server.scene.add_line_segments(
-                "/target/ring",
-                viz.rings(np.zeros((3, 3)), np.eye(3), 0.017),
-                TARGET,
-                thickness=3.0,
-                thickness_units="screen",
+                position=_point(position),
             )
             actions = self.actions
 
@@ -202,27 +268,25 @@ class SceneView:
                 actions.drag_target(event.target.position, event.phase)
         else:
             self.target.position = _point(position)
+            assert self.target_frame is not None
+            self.target_frame.position = _point(position)
         self.target.visible = visible
+        assert self.target_frame is not None
+        self.target_frame.visible = visible
 
     def set_obstacles(self, uids: Sequence[int], positions, radii) -> None:
-        """Make the obstacle gizmos match ``uids`` (new ones created, gone ones removed)."""
+        """Make the obstacles and their gizmos match ``uids`` (new ones created, gone ones removed)."""
         keep = set(uids)
         for uid in list(self.obstacles):
             if uid not in keep:
                 node = self.obstacles.pop(uid)
-                node["gizmo"].remove()  # removes its children too
+                node["gizmo"].remove()
+                node["frame"].remove()  # removes its children too
         for uid, p, r in zip(uids, positions, radii, strict=False):
             if uid in self.obstacles:
                 continue
             scene = self.server.scene
-            gizmo = scene.add_transform_controls(
-                f"/obstacles/{uid}",
-                scale=GIZMO_SCALE,
-                disable_rotations=True,
-                depth_test=False,
-                opacity=0.8,
-                position=_point(p),
-            )
+            frame = scene.add_frame(f"/obstacles/{uid}", show_axes=False, position=_point(p))
             sphere = scene.add_icosphere(
                 f"/obstacles/{uid}/sphere",
                 radius=float(r),
@@ -239,19 +303,110 @@ class SceneView:
                 thickness_units="screen",
                 scale=self.rho0,
             )
+            # drawn over the tube when the obstacle is behind it (labels need no depth test)
+            # (above the sphere, off its gizmo, which it would otherwise cover)
+            xray = scene.add_label(
+                f"/obstacles/{uid}/xray", f"obstacle {uid}", depth_test=False, anchor="bottom-center",
+                font_screen_scale=0.8, position=(0.0, 0.0, 1.2 * float(r)),
+            )  # fmt: skip
+            gizmo = scene.add_transform_controls(
+                f"/gizmos/obstacles/{uid}",
+                scale=gizmo_scale(float(r)),
+                disable_rotations=True,
+                depth_test=False,
+                opacity=0.8,
+                position=_point(p),
+            )
 
             def on_drag(event: viser.TransformControlsEvent, uid=uid, actions=self.actions) -> None:
                 actions.drag_obstacle(uid, event.target.position, event.phase)
 
             gizmo.on_update(on_drag)
-            self.obstacles[uid] = {"gizmo": gizmo, "sphere": sphere, "shell": shell}
+            self.obstacles[uid] = {"gizmo": gizmo, "frame": frame, "sphere": sphere, "shell": shell, "xray": xray}
+
+    # ---- the camera -------------------------------------------------------------------
+    def frame_scenario(self, scenario) -> None:
+        """Compute the camera presets of ``scenario`` (:func:`continuum.viz.camera_presets`)
+        and make its whole-scenario view the one new browsers start with."""
+        self.presets = viz.camera_presets(scenario, fov=INITIAL_CAMERA["fov"])
+        position, look_at, up = self.presets["scenario"]
+        camera = self.server.initial_camera
+        camera.position = _point(position)
+        camera.look_at = _point(look_at)
+        camera.up = _point(up)
+
+    def apply_preset(self, client: viser.ClientHandle, key: str) -> None:
+        """Set ``client``'s camera to preset ``key`` (a value of :data:`PRESETS`);
+        ``follow`` makes it follow the closest approach at each update until
+        another preset is chosen. ValueError for an unknown key."""
+        if key not in set(PRESETS.values()):
+            raise ValueError(f"unknown camera preset {key!r}; known: {', '.join(PRESETS.values())}")
+        with self._follow_lock:
+            if key == "follow":
+                self._followers.add(client.client_id)
+                key = "approach"
+            else:
+                self._followers.discard(client.client_id)
+        pose = self.presets.get(key)
+        if pose is not None:
+            _set_camera(client, pose)
+
+    def following(self) -> Set[int]:
+        """The ids of the browsers that follow the closest approach."""
+        with self._follow_lock:
+            return set(self._followers)
+
+    def _follow(self, tick) -> None:
+        """Move the followers' cameras to the tick's closest approach (every FOLLOW_PERIOD s)."""
+        followers = self.following()
+        now = time.monotonic()
+        if not followers or now - self._last_follow < FOLLOW_PERIOD or len(tick.obstacle_radii) == 0:
+            return
+        self._last_follow = now
+        robot = self.robot
+        paths = np.asarray(tick.obstacle_positions, dtype=float)[:, None, :]
+        near = viz.closest_approach(tick.q_true, robot.d, robot.radius, paths, tick.obstacle_radii)
+        if near is None:
+            return
+        span = 4.0 * (robot.radius + float(np.max(tick.obstacle_radii)))
+        pose = viz.approach_view(tick.q_true, robot.d, near, span, INITIAL_CAMERA["fov"])
+        clients = self.server.get_clients()
+        for cid in followers:
+            client = clients.get(cid)
+            if client is None:
+                with self._follow_lock:
+                    self._followers.discard(cid)
+            else:
+                _set_camera(client, pose)
+
+    # ---- screenshots ------------------------------------------------------------------
+    @contextlib.contextmanager
+    def gizmos_hidden(self, settle: Optional[float] = None) -> Iterator[None]:
+        """Hide every gizmo (for all browsers) inside the ``with`` block, waiting
+        ``settle`` s (default RENDER_SETTLE) for the browsers to apply it; shown
+        again when the last of the overlapping blocks ends."""
+        settle = RENDER_SETTLE if settle is None else settle
+        with self._hide_lock:
+            self._hidden += 1
+            self.gizmos.visible = False
+        try:
+            if settle > 0:
+                time.sleep(settle)
+            yield
+        finally:
+            with self._hide_lock:
+                self._hidden -= 1
+                if self._hidden == 0:
+                    self.gizmos.visible = True
 
     # ---- one tick -------------------------------------------------------------
     def update(self, tick, uids: Sequence[int], psp_xi, settings, dragging=frozenset()) -> None:
         """Assign this tick's state (call inside ``server.atomic()``)."""
         robot = self.robot
         d = robot.d
-        self.truth.vertices = viz.tube_vertices(viz.backbone_points(tick.q_true, d, N_POINTS), robot.radius, N_SIDES)
+        truth_pts = viz.backbone_points(tick.q_true, d, N_POINTS)
+        self.truth.vertices = viz.tube_vertices(truth_pts, robot.radius, N_SIDES)
+        self._show_contact(truth_pts, tick)
         est_pts = viz.backbone_points(tick.q_est, d, N_POINTS)
         self.ghost.vertices = viz.tube_vertices(est_pts, robot.radius * GHOST_SCALE, N_SIDES)
         self.tendons.visible = settings.show_tendons
@@ -282,39 +437,56 @@ class SceneView:
         if self._trail:
             self.trail.points = np.array(self._trail, dtype=np.float32)
 
-        # velocity arrows
+        # velocity arrows (at least ARROW_MIN long, so that each is readable)
         show = settings.show_arrows
-        pts, vis = viz.arrow_segments([tick.tip_est], [tick.plan.v_att], ARROW_SCALE, 1e-3, ARROW_MAX)
+        pts, vis = viz.arrow_segments([tick.tip_est], [tick.plan.v_att], ARROW_SCALE, 1e-3, ARROW_MAX, ARROW_MIN)
         self.v_att.visible = bool(show and vis[0])
         if self.v_att.visible:
             self.v_att.points = pts
-        pts, vis = viz.arrow_segments([viz.repulsion_point(tick, d)], [tick.plan.v_rep], ARROW_SCALE, 1e-3, ARROW_MAX)
+        origin = viz.repulsion_point(tick, d)
+        pts, vis = viz.arrow_segments([origin], [tick.plan.v_rep], ARROW_SCALE, 1e-3, ARROW_MAX, ARROW_MIN)
         self.v_rep.visible = bool(show and vis[0])
         if self.v_rep.visible:
             self.v_rep.points = pts
 
-        # target and obstacles (the ones held by a browser are left alone)
-        if self.target is not None:
-            self.target.visible = tick.target is not None
-            if tick.target is not None and "target" not in dragging:
-                self.target.position = _point(tick.target)
+        # target and obstacles (the gizmos held by a browser are left alone)
+        if self.target is not None and self.target_frame is not None:
+            has = tick.target is not None
+            self.target.visible = has
+            self.target_frame.visible = has
+            if has:
+                self.target_frame.position = _point(tick.target)
+                if "target" not in dragging:
+                    self.target.position = _point(tick.target)
         hit = viz.colliding_obstacles(tick, robot) if tick.collision else np.zeros(len(uids), bool)
         for uid, p, r, h in zip(uids, tick.obstacle_positions, tick.obstacle_radii, hit, strict=False):
             node = self.obstacles.get(uid)
             if node is None:
                 continue
+            self._assign(node, "frame", "position", _point(p))
             if f"obstacle/{uid}" not in dragging:
                 self._assign(node, "gizmo", "position", _point(p))
             self._assign(node, "sphere", "radius", float(r))
             self._assign(node, "sphere", "color", OBSTACLE_HIT if h else OBSTACLE)
+            self._assign(node, "xray", "text", f"obstacle {uid} · HIT" if h else f"obstacle {uid}")
             self._assign(node, "shell", "visible", bool(settings.show_shells))
             self._assign(node, "shell", "scale", float(settings.rho0))
+        self._follow(tick)
+
+    def _show_contact(self, truth_pts: np.ndarray, tick) -> None:
+        """Red over the rings of the true body that touch an obstacle (hidden when none does)."""
+        rings = viz.touching_rings(truth_pts, self.robot.radius, tick.obstacle_positions, tick.obstacle_radii)
+        self.contact_rings = rings
+        if rings.any():
+            self.contact.vertices = viz.tube_vertices(truth_pts, self.robot.radius * CONTACT_SCALE, N_SIDES, caps=False)
+            self.contact.faces = viz.band_faces(rings, N_SIDES)
+        self.contact.visible = bool(rings.any())
 
     @staticmethod
     def _assign(node: dict, part: str, prop: str, value) -> None:
         """Set ``node[part].prop = value`` unless that is what was set last:
         a viser property assignment costs about as much as a message, and 64
-        obstacles have five each per tick, most of them unchanged."""
+        obstacles have several each per tick, most of them unchanged."""
         shown = node.setdefault("shown", {})
         if shown.get((part, prop)) != value:
             setattr(node[part], prop, value)
@@ -322,3 +494,12 @@ class SceneView:
 
     def reset_trail(self) -> None:
         self._trail.clear()
+
+
+def _set_camera(client: viser.ClientHandle, pose) -> None:
+    """Point ``client``'s camera: pose = (position, look_at, up)."""
+    position, look_at, up = pose
+    with client.atomic():
+        client.camera.position = _point(position)
+        client.camera.look_at = _point(look_at)
+        client.camera.up_direction = _point(up)

@@ -8,13 +8,14 @@ thread, at most one per browser and a few in all (:class:`~app.security.RenderSl
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import io
 import logging
 import threading
 import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, ContextManager, Optional
 
 import viser
 
@@ -32,9 +33,16 @@ def stamp() -> str:
     return _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
 
 
-def save_render(client: viser.ClientHandle, output_dir: Path, timeout: float) -> Path:
+def save_render(
+    client: viser.ClientHandle,
+    output_dir: Path,
+    timeout: float,
+    hide: Optional[Callable[[], ContextManager[None]]] = None,
+) -> Path:
     """Render ``client``'s view, save it as ``screenshot-<stamp>.png`` in
     ``output_dir`` and offer it to that browser (blocks up to ``timeout`` s).
+    ``hide``: a context manager the render runs inside (the scene's
+    :meth:`~app.scene.SceneView.gizmos_hidden`: no gizmos in the picture).
     Raises TimeoutError / RuntimeError if the browser does not deliver
     (closed, hung), ValueError if its reply is refused (not a PNG, larger
     than asked, over 20 MB) before it is decoded."""
@@ -44,7 +52,8 @@ def save_render(client: viser.ClientHandle, output_dir: Path, timeout: float) ->
     width = int(client.camera.image_width) or 1280
     # One request with a generous timeout: re-asking would only queue more
     # renders in a slow browser.
-    png = request_render(client, height, width, fmt="png", timeout=timeout)
+    with hide() if hide is not None else contextlib.nullcontext():
+        png = request_render(client, height, width, fmt="png", timeout=timeout)
     image = iio.imread(io.BytesIO(png), extension=".png")
     buf = io.BytesIO()
     iio.imwrite(buf, viz.flatten_alpha(image), extension=".png")

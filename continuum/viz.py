@@ -16,6 +16,12 @@
 - :func:`rings`: circles around a curve at given points, as line segments
   (collars that mark the PSPs outside the tube that would hide them).
 - :func:`tip_error`, :func:`repulsion_point`: display values from a tick.
+- :func:`touching_rings`, :func:`band_faces`: which rings of the body tube
+  overlap an obstacle, and the tube faces next to them (a contact overlay).
+- :func:`frame_points`, :func:`approach_direction`, :func:`closest_approach`,
+  :func:`obstacle_paths`, :func:`camera_presets`: camera poses that frame a
+  scenario (the arm, its target and the obstacles' paths) from named
+  directions, and the one looking across the closest approach.
 
 Shapes follow the library: points are (N, 3) float64, faces (F, 3) uint32.
 """
@@ -23,6 +29,7 @@ Shapes follow the library: points are (N, 3) float64, faces (F, 3) uint32.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -44,6 +51,16 @@ __all__ = [
     "repulsion_point",
     "colliding_obstacles",
     "flatten_alpha",
+    "touching_rings",
+    "band_faces",
+    "frame_points",
+    "approach_direction",
+    "Approach",
+    "obstacle_paths",
+    "closest_approach",
+    "approach_view",
+    "camera_presets",
+    "PRESET_DIRECTIONS",
 ]
 
 _EPS = 1e-12
@@ -188,12 +205,12 @@ def tube_mesh(points, radius: float, n_sides: int = 16, caps: bool = True, norma
     return verts, tube_faces(len(np.asarray(points)), n_sides, caps)
 
 
-def arrow_segments(origins, vectors, scale: float = 1.0, min_length: float = 1e-4, max_length=None):
+def arrow_segments(origins, vectors, scale: float = 1.0, min_length: float = 1e-4, max_length=None, min_shown=None):
     """Arrows from ``origins`` along ``vectors * scale``: returns (points
     (N, 2, 3), visible (N,) bool). An arrow shorter than ``min_length`` is
     marked invisible (and drawn with its end nudged so it is never zero
-    length); one longer than ``max_length`` is shortened to it, keeping its
-    direction."""
+    length); one longer than ``max_length`` is shortened to it, and a visible
+    one shorter than ``min_shown`` lengthened to it, keeping its direction."""
     o = np.atleast_2d(np.asarray(origins, dtype=float))
     v = np.atleast_2d(np.asarray(vectors, dtype=float)) * float(scale)
     if o.shape[-1] != 3 or v.shape != o.shape:
@@ -205,6 +222,9 @@ def arrow_segments(origins, vectors, scale: float = 1.0, min_length: float = 1e-
         v = v * f[:, None]
         length = length * f
     visible = length >= min_length
+    if min_shown is not None:
+        f = np.where(visible & (length < min_shown), min_shown / np.maximum(length, _EPS), 1.0)
+        v = v * f[:, None]
     v = np.where(visible[:, None], v, np.array([0.0, 0.0, max(min_length, 1e-9)]))
     return np.stack([o, o + v], axis=1), visible
 
@@ -292,3 +312,210 @@ def flatten_alpha(image, background=(255, 255, 255)) -> np.ndarray:
     a = im[..., 3:4].astype(float) / 255.0
     out = im[..., :3].astype(float) * a + np.asarray(background, dtype=float) * (1.0 - a)
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def touching_rings(points, body_radius: float, centers, radii) -> np.ndarray:
+    """Which backbone points (the tube's ring centres) have their body ball
+    overlapping a sphere: ring i touches when |p_i - c_j| < body_radius + r_j
+    for some sphere j. ``points`` (N, 3), ``centers`` (M, 3), ``radii`` (M,);
+    returns (N,) bool (all False without spheres)."""
+    pts = _as_polyline(points)
+    c = np.asarray(centers, dtype=float).reshape(-1, 3)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    if len(r) != len(c):
+        raise ValueError(f"centers and radii must have the same length; got {len(c)} and {len(r)}")
+    if len(c) == 0:
+        return np.zeros(len(pts), bool)
+    dist = np.linalg.norm(pts[:, None, :] - c[None, :, :], axis=-1)  # (N, M)
+    return np.any(dist < float(body_radius) + r[None, :], axis=1)
+
+
+def band_faces(ring_mask, n_sides: int) -> np.ndarray:
+    """The faces of :func:`tube_faces` (no caps) between rings i and i + 1
+    for every i where either ring is in ``ring_mask`` (N,) bool: the part of
+    the tube around the touching rings, (F, 3) uint32 (F = 0 when none)."""
+    mask = np.asarray(ring_mask, dtype=bool).reshape(-1)
+    if len(mask) < 2:
+        raise ValueError(f"ring_mask must have at least 2 entries; got {len(mask)}")
+    quads = mask[:-1] | mask[1:]  # (N - 1,)
+    faces = tube_faces(len(mask), n_sides, caps=False).reshape(len(mask) - 1, 2 * n_sides, 3)
+    return faces[quads].reshape(-1, 3)
+
+
+def _unit(v, name: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float).reshape(3)
+    n = float(np.linalg.norm(v))
+    if not (np.isfinite(n) and n > _EPS):
+        raise ValueError(f"{name} must be a finite non-zero 3-vector; got {v.tolist()}")
+    return v / n
+
+
+def frame_points(points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margin: float = 1.1):
+    """A camera looking along ``direction`` that sees all ``points`` (K, 3):
+    it looks at the centre c of their bounding box from the distance
+    margin * R / sin(fov / 2), R the largest |p - c|, so that the sphere of
+    radius R about c (and so every point) lies inside the cone of half-angle
+    fov / 2 (``fov``: the smaller field of view of the image, rad).
+    Returns (position, look_at, up), each (3,); ``up`` is the given one,
+    normalised (a world up the orbit keeps; ValueError if it is parallel to
+    ``direction``)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(pts) == 0 or not np.all(np.isfinite(pts)):
+        raise ValueError(f"points must be a non-empty finite (K, 3) array; got shape {pts.shape}")
+    f = float(fov)
+    if not (np.isfinite(f) and 0.0 < f < np.pi):
+        raise ValueError(f"fov must be in (0, pi) rad; got {fov!r}")
+    if not (np.isfinite(margin) and margin >= 1.0):
+        raise ValueError(f"margin must be at least 1; got {margin!r}")
+    view = _unit(direction, "direction")
+    u = _unit(up, "up")
+    if np.linalg.norm(np.cross(u, view)) < 1e-6:
+        raise ValueError("up must not be parallel to direction")
+    center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    radius = max(float(np.max(np.linalg.norm(pts - center, axis=1))), 1e-3)
+    distance = float(margin) * radius / math.sin(0.5 * f)
+    return center - distance * view, center, u
+
+
+def approach_direction(tangent, separation, velocity=None, up=(0.0, 0.0, 1.0), elevation: float = 0.35):
+    """A unit viewing direction for a closest approach: perpendicular to the
+    body's ``tangent`` there and to the ``separation`` (body point to
+    obstacle centre), so that the arm runs across the image and the gap
+    between them is seen side on (neither hides the other). When the
+    separation is (nearly) parallel to the tangent or zero (a collision),
+    perpendicular to the tangent and to the obstacle's ``velocity`` instead
+    (its motion crosses the image); failing that, any direction perpendicular
+    to the tangent. The sign puts the camera on the -y side (then +x); the
+    direction is then tilted down by ``elevation`` rad (a view from above)."""
+    t = _unit(tangent, "tangent")
+    u = _unit(up, "up")
+    view = np.zeros(3)
+    for w in (separation, velocity, u, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)):
+        if w is None:
+            continue
+        c = np.cross(t, np.asarray(w, dtype=float).reshape(3))
+        if np.linalg.norm(c) > 1e-6 * max(1.0, float(np.linalg.norm(w))) and np.linalg.norm(c) > 1e-9:
+            view = c / np.linalg.norm(c)
+            break
+    if np.dot(view, (-0.5, 1.0, 0.0)) < 0.0:
+        view = -view
+    view = view - math.tan(float(elevation)) * u if abs(np.dot(view, u)) < 0.5 else view
+    return view / np.linalg.norm(view)
+
+
+def obstacle_paths(scenario, samples: int = 65) -> np.ndarray:
+    """The scenario's obstacle centres over its duration as scripted,
+    (M, samples, 3), at ``samples`` evenly spaced times from 0 to duration."""
+    from .simulation import obstacle_position_at  # (the simulation imports nothing from here)
+
+    t = np.linspace(0.0, float(scenario.duration), int(samples))
+    return np.array([[obstacle_position_at(o, ti) for ti in t] for o in scenario.obstacles]).reshape(-1, len(t), 3)
+
+
+class Approach(NamedTuple):
+    """The closest approach of the obstacles' paths to the body."""
+
+    obstacle: int
+    """Which obstacle."""
+    sample: int
+    """At which sample of its path."""
+    xi: float
+    """The closest backbone parameter."""
+    body_point: np.ndarray
+    """The closest backbone point, (3,)."""
+    obstacle_point: np.ndarray
+    """The obstacle's centre there, (3,)."""
+    velocity: np.ndarray
+    """The obstacle's velocity along its path there (per sample), (3,)."""
+    clearance: float
+    """Surface-to-surface clearance, m (negative: they overlap)."""
+
+
+def closest_approach(q, d: float, body_radius: float, paths, radii) -> Optional[Approach]:
+    """Where the obstacles' paths (M, S, 3) come closest to the body (tendon
+    lengths ``q``), or None without obstacles."""
+    from .geometry import clearances, closest_points
+
+    paths = np.asarray(paths, dtype=float)
+    radii = np.asarray(radii, dtype=float).reshape(-1)
+    if paths.size == 0:
+        return None
+    if paths.ndim != 3 or paths.shape[-1] != 3 or len(radii) != len(paths):
+        raise ValueError(f"paths must have shape (M, S, 3) with M = len(radii); got {paths.shape}, {len(radii)} radii")
+    m, s, _ = paths.shape
+    flat = paths.reshape(-1, 3)
+    h, _ = clearances(q, flat, np.repeat(radii, s), body_radius, d)
+    k = int(np.argmin(h))
+    i, j = divmod(k, s)
+    xi, p, _ = closest_points(q, flat[k : k + 1], d)
+    path = paths[i]
+    velocity = path[min(j + 1, s - 1)] - path[max(j - 1, 0)]
+    return Approach(i, j, float(xi[0]), p[0], flat[k].copy(), velocity, float(h[k]))
+
+
+def approach_view(q, d: float, approach: Approach, span: float, fov: float = 0.96, up=(0.0, 0.0, 1.0)):
+    """A camera looking at the midpoint of an :class:`Approach` from
+    :func:`approach_direction` and framing a sphere of diameter ``span``
+    (or the gap, if larger) about it: (position, look_at, up)."""
+    a, b = approach.body_point, approach.obstacle_point
+    mid = 0.5 * (a + b)
+    half = 0.5 * max(float(span), float(np.linalg.norm(b - a)))
+    box = mid + half * np.vstack([np.eye(3), -np.eye(3)])
+    t = kinematics.tangent(q, approach.xi, d)
+    gap = (b - a) if approach.clearance > 0 else None
+    return frame_points(box, approach_direction(t, gap, approach.velocity, up), up, fov, margin=1.0)
+
+
+#: Named viewing directions (camera towards the scene) and their up vectors.
+PRESET_DIRECTIONS = {
+    "front": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    "side": ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "top": ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),
+}
+
+
+def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65):
+    """Camera poses (position, look_at, up) framing a scenario: the arm (at
+    tendon lengths ``q``, default its q0), its target and every obstacle's
+    path over the duration. Keys: ``front``, ``side``, ``top``
+    (:data:`PRESET_DIRECTIONS`), ``path`` (along the first moving obstacle's
+    path: from where it starts towards where it ends; the front view when no
+    obstacle moves), ``approach`` (across the closest approach of the paths
+    to the body, see :func:`approach_view`; the front view without
+    obstacles) and ``scenario`` (the initial view: the whole scene from the
+    approach's side direction, else the front, slightly from above)."""
+    from .simulation import target_at
+
+    robot = scenario.robot
+    q = np.asarray(robot.q0 if q is None else q, dtype=float)
+    body = backbone_points(q, robot.d, 16)
+    paths = obstacle_paths(scenario, samples)
+    radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
+    pad = float(robot.radius)
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    pts = [np.concatenate([body + pad * e for e in axes])]  # the body tube's extent
+    if scenario.target is not None:
+        times = np.linspace(0.0, float(scenario.duration), samples)
+        pts.append(np.array([target_at(scenario.target, t, body[-1])[0] for t in times]))
+    for path, r in zip(paths, radii, strict=True):
+        pts.append(np.concatenate([path + r * e for e in axes]))
+    allpts = np.concatenate(pts)
+    out = {name: frame_points(allpts, view, up, fov) for name, (view, up) in PRESET_DIRECTIONS.items()}
+    out["path"] = out["front"]
+    for path in paths:
+        travel = path[-1] - path[0]
+        length = float(np.linalg.norm(travel))
+        if length > 1e-6:
+            up = (0.0, 0.0, 1.0) if abs(travel[2]) < 0.9 * length else (0.0, 1.0, 0.0)
+            out["path"] = frame_points(allpts, travel, up, fov)
+            break
+    near = closest_approach(q, robot.d, robot.radius, paths, radii)
+    if near is None:
+        front = np.array(PRESET_DIRECTIONS["front"][0]) * math.cos(0.35) - np.array([0, 0, math.sin(0.35)])
+        out["approach"] = out["front"]
+        out["scenario"] = frame_points(allpts, front, (0.0, 0.0, 1.0), fov)
+        return out
+    out["approach"] = approach_view(q, robot.d, near, 4.0 * (robot.radius + radii.max()), fov)
+    view = near.obstacle_point - out["approach"][0]  # the approach's viewing direction
+    out["scenario"] = frame_points(allpts, view, (0.0, 0.0, 1.0), fov)
+    return out

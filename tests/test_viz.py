@@ -164,3 +164,107 @@ def test_flatten_alpha_composites_over_the_background():
     assert out[0, 0].tolist() == [0, 0, 255]
     assert out[0, 1].tolist() == [255, 255, 255]
     assert out[0, 2].tolist() == [255, 127, 127]
+
+
+# ---- what the scene shows: contact, camera framing ------------------------------------
+
+
+def straight(n=21, length=0.1):
+    """A straight backbone along +z, n points from 0 to ``length``."""
+    z = np.linspace(0.0, length, n)
+    return np.stack([np.zeros(n), np.zeros(n), z], axis=1)
+
+
+def test_touching_rings_match_the_closed_form_for_a_straight_body():
+    pts = straight()
+    rb, r, x0, z0 = 0.012, 0.005, 0.014, 0.05
+    mask = viz.touching_rings(pts, rb, [[x0, 0.0, z0]], [r])
+    # ring at height z touches iff x0^2 + (z - z0)^2 < (rb + r)^2
+    expected = x0**2 + (pts[:, 2] - z0) ** 2 < (rb + r) ** 2
+    np.testing.assert_array_equal(mask, expected)
+    assert 0 < mask.sum() < len(pts)
+    # far away, and without obstacles: none
+    assert not viz.touching_rings(pts, rb, [[0.1, 0.0, z0]], [r]).any()
+    assert not viz.touching_rings(pts, rb, np.zeros((0, 3)), []).any()
+    with pytest.raises(ValueError, match="same length"):
+        viz.touching_rings(pts, rb, [[0, 0, 0]], [r, r])
+
+
+def test_band_faces_are_the_quads_next_to_the_touching_rings():
+    n, sides = 6, 8
+    mask = np.array([False, False, True, False, False, False])
+    faces = viz.band_faces(mask, sides)
+    # quads 1-2 and 2-3: two quads of 2 * sides triangles each
+    assert faces.shape == (2 * 2 * sides, 3)
+    rings = np.unique(faces // sides)
+    np.testing.assert_array_equal(rings, [1, 2, 3])
+    # the same triangles as tube_faces has for those quads
+    all_faces = viz.tube_faces(n, sides, caps=False)
+    np.testing.assert_array_equal(faces, all_faces[2 * sides * 1 : 2 * sides * 3])
+    assert viz.band_faces(np.zeros(n, bool), sides).shape == (0, 3)
+
+
+def test_frame_points_sees_a_sphere_from_the_closed_form_distance():
+    c, R, fov = np.array([0.01, -0.02, 0.05]), 0.03, 0.9
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(500, 3))
+    pts = c + R * u / np.linalg.norm(u, axis=1)[:, None]
+    pts = np.vstack([pts, c + R * np.vstack([np.eye(3), -np.eye(3)])])  # the box centre is c
+    pos, look, up = viz.frame_points(pts, (0.0, 1.0, 0.0), (0, 0, 1), fov, margin=1.0)
+    np.testing.assert_allclose(look, c, atol=1e-12)
+    np.testing.assert_allclose(pos, c - np.array([0, R / np.sin(fov / 2), 0]), atol=1e-12)
+    np.testing.assert_allclose(up, [0, 0, 1], atol=1e-12)
+    # every point inside the view cone of half-angle fov / 2
+    v = pts - pos
+    cos = v @ np.array([0.0, 1.0, 0.0]) / np.linalg.norm(v, axis=1)
+    assert np.all(cos >= np.cos(fov / 2) - 1e-12)
+    with pytest.raises(ValueError, match="up must not be parallel"):
+        viz.frame_points(pts, (0, 0, 1), (0, 0, 2))
+    with pytest.raises(ValueError, match="fov must be in"):
+        viz.frame_points(pts, (0, 1, 0), fov=4.0)
+
+
+def test_closest_approach_of_a_straight_crossing():
+    # a straight 100 mm arm; an obstacle crossing along x at height 40 mm, 30 mm off in y
+    q = np.full(3, 0.1)
+    x = np.linspace(0.08, -0.08, 41)
+    path = np.stack([x, np.full_like(x, 0.03), np.full_like(x, 0.04)], axis=1)
+    near = viz.closest_approach(q, D, 0.012, path[None], [0.005])
+    assert near.obstacle == 0 and near.sample == 20
+    np.testing.assert_allclose(near.body_point, [0, 0, 0.04], atol=1e-9)
+    np.testing.assert_allclose(near.clearance, 0.03 - 0.012 - 0.005, atol=1e-9)
+    assert viz.closest_approach(q, D, 0.012, np.zeros((0, 5, 3)), []) is None
+    # seen across the gap: the view is perpendicular to the arm (z) and the gap (y),
+    # from above, and the camera is on the +x side (the -y side is taken by the gap's line)
+    view = viz.approach_direction((0, 0, 1), near.obstacle_point - near.body_point, near.velocity)
+    np.testing.assert_allclose(view, [-np.cos(0.35), 0.0, -np.sin(0.35)], atol=1e-9)  # tilted 0.35 rad down
+    # a collision (no gap): perpendicular to the arm and to the obstacle's motion (x)
+    view = viz.approach_direction((0, 0, 1), None, (-1.0, 0.0, 0.0))
+    assert abs(view[0]) < 1e-12 and view[1] > 0.9
+
+
+def test_camera_presets_frame_the_whole_scenario():
+    from continuum.scenarios import load_scenario
+
+    sc = load_scenario("obstacle-mid-y")
+    presets = viz.camera_presets(sc, fov=0.96)
+    path = viz.obstacle_paths(sc)[0]
+    body = viz.backbone_points(sc.robot.q0, sc.robot.d, 16)
+    pts = np.vstack([path, body])
+    for name in ("front", "side", "top", "path", "scenario"):
+        pos, look, up = presets[name]
+        view = (look - pos) / np.linalg.norm(look - pos)
+        v = pts - pos
+        assert np.all(v @ view / np.linalg.norm(v, axis=1) >= np.cos(0.48) - 1e-9), name
+        assert np.linalg.norm(np.cross(up, view)) > 0.5  # a usable up, not along the view
+    # "path" looks along the obstacle's travel (+y for mid-y)
+    pos, look, _ = presets["path"]
+    travel = path[-1] - path[0]
+    np.testing.assert_allclose(np.cross(look - pos, travel), 0.0, atol=1e-9)
+
+
+def test_arrow_segments_lengthen_short_visible_arrows_to_min_shown():
+    pts, vis = viz.arrow_segments([[0, 0, 0]] * 3, [[0.002, 0, 0], [0, 0.5, 0], [1e-6, 0, 0]], 1.0, 1e-3, 0.05, 0.01)
+    np.testing.assert_allclose(pts[0, 1], [0.01, 0, 0])  # lengthened, same direction
+    np.testing.assert_allclose(pts[1, 1], [0, 0.05, 0])  # clamped
+    assert list(vis) == [True, True, False]

@@ -17,7 +17,7 @@ import viser.transforms as vtf
 import zstandard
 from PIL import Image
 
-from app.scene import GIZMO_SCALE
+from app.scene import gizmo_scale
 from continuum import geometry, kinematics
 
 pytestmark = pytest.mark.e2e
@@ -201,7 +201,7 @@ def test_dragging_the_obstacle_toward_the_arm_moves_the_arm_away(page, app):
     # grab the gizmo's x arrow and drag it 40 mm toward the arm (-x), to about
     # 1 mm from the body: inside the safe planner's margin
     cam = page.client.camera
-    handle = far + np.array([0.7 * GIZMO_SCALE, 0.0, 0.0])
+    handle = far + np.array([0.7 * gizmo_scale(0.005), 0.0, 0.0])
     u0 = project(cam, handle)
     u1 = project(cam, handle + np.array([-0.040, 0.0, 0.0]))
     mouse = page.page.mouse
