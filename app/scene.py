@@ -30,7 +30,7 @@ from continuum import kinematics, viz
 from .actions import Actions
 from .palette import TENDON_COLOURS
 
-__all__ = ["SceneView", "INITIAL_CAMERA", "LEGEND", "PRESETS", "gizmo_scale", "legend_html"]
+__all__ = ["SceneView", "INITIAL_CAMERA", "LEGEND", "PRESETS", "PANEL_PX", "client_viewport", "gizmo_scale", "legend_html"]
 
 # colours (RGB 0-255), all readable on the white background
 TRUTH = (52, 120, 196)
@@ -90,6 +90,8 @@ GIZMO_PER_RADIUS = 1.5  # a gizmo's arrows reach 1.5 radii: less than the object
 CONTACT_SCALE = 1.04  # the contact overlay wraps the body
 FOLLOW_PERIOD = 0.2  # s between camera moves of "follow the closest approach"
 RENDER_SETTLE = 0.3  # s for a browser to apply the hidden gizmos before it renders
+PANEL_PX = 335  # px: viser's "medium" control panel (20 em of 16 px) and its 15 px gap from the edge
+ASSUMED_IMAGE = (1280, 720)  # px: the browser image the initial camera frames for (a laptop's)
 
 
 def gizmo_scale(radius: float) -> float:
@@ -209,6 +211,8 @@ class SceneView:
         self._shell_unit = viz.sphere_wireframe(1.0)
         self.rho0 = float(rho0)
         self.presets: Dict[str, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        """The camera presets for an ASSUMED_IMAGE browser (:meth:`frame_scenario`)."""
+        self._scenario: Any = None
         self._followers: Set[int] = set()
         self._follow_lock = threading.Lock()
         self._last_follow = 0.0
@@ -327,8 +331,12 @@ class SceneView:
     # ---- the camera -------------------------------------------------------------------
     def frame_scenario(self, scenario) -> None:
         """Compute the camera presets of ``scenario`` (:func:`continuum.viz.camera_presets`)
-        and make its whole-scenario view the one new browsers start with."""
-        self.presets = viz.camera_presets(scenario, fov=INITIAL_CAMERA["fov"])
+        for an ASSUMED_IMAGE browser, and make its whole-scenario view the one new
+        browsers start with. The scene is framed left of the control panel, which
+        covers the image's right PANEL_PX pixels (what is under the panel can be
+        neither seen nor grabbed)."""
+        self._scenario = scenario
+        self.presets = viz.camera_presets(scenario, fov=INITIAL_CAMERA["fov"], view=client_viewport(None))
         position, look_at, up = self.presets["scenario"]
         camera = self.server.initial_camera
         camera.position = _point(position)
@@ -347,9 +355,10 @@ class SceneView:
                 key = "approach"
             else:
                 self._followers.discard(client.client_id)
-        pose = self.presets.get(key)
-        if pose is not None:
-            _set_camera(client, pose)
+        if self._scenario is None:
+            return
+        presets = viz.camera_presets(self._scenario, fov=INITIAL_CAMERA["fov"], view=client_viewport(client))
+        _set_camera(client, presets[key])
 
     def following(self) -> Set[int]:
         """The ids of the browsers that follow the closest approach."""
@@ -369,7 +378,6 @@ class SceneView:
         if near is None:
             return
         span = 4.0 * (robot.radius + float(np.max(tick.obstacle_radii)))
-        pose = viz.approach_view(tick.q_true, robot.d, near, span, INITIAL_CAMERA["fov"])
         clients = self.server.get_clients()
         for cid in followers:
             client = clients.get(cid)
@@ -377,7 +385,8 @@ class SceneView:
                 with self._follow_lock:
                     self._followers.discard(cid)
             else:
-                _set_camera(client, pose)
+                view = client_viewport(client)
+                _set_camera(client, viz.approach_view(tick.q_true, robot.d, near, span, INITIAL_CAMERA["fov"], view=view))
 
     # ---- screenshots ------------------------------------------------------------------
     @contextlib.contextmanager
@@ -494,6 +503,19 @@ class SceneView:
 
     def reset_trail(self) -> None:
         self._trail.clear()
+
+
+def client_viewport(client: Optional[viser.ClientHandle]) -> viz.Viewport:
+    """The part of ``client``'s image left of the control panel
+    (:func:`continuum.viz.viewport`); an ASSUMED_IMAGE one when there is no
+    client or it has not told its image size yet."""
+    if client is not None:
+        camera = client.camera
+        try:  # viser asserts that the browser has sent its camera; the sizes come from the browser
+            return viz.viewport(camera.image_width, camera.image_height, PANEL_PX)
+        except (AssertionError, ValueError):
+            pass
+    return viz.viewport(*ASSUMED_IMAGE, PANEL_PX)
 
 
 def _set_camera(client: viser.ClientHandle, pose) -> None:

@@ -21,7 +21,8 @@
 - :func:`frame_points`, :func:`approach_direction`, :func:`closest_approach`,
   :func:`obstacle_paths`, :func:`camera_presets`: camera poses that frame a
   scenario (the arm, its target and the obstacles' paths) from named
-  directions, and the one looking across the closest approach.
+  directions, and the one looking across the closest approach, in the part
+  of the image a control panel leaves free (:class:`Viewport`).
 
 Shapes follow the library: points are (N, 3) float64, faces (F, 3) uint32.
 """
@@ -61,6 +62,9 @@ __all__ = [
     "approach_view",
     "camera_presets",
     "PRESET_DIRECTIONS",
+    "Viewport",
+    "viewport",
+    "MAX_PANEL",
 ]
 
 _EPS = 1e-12
@@ -350,12 +354,48 @@ def _unit(v, name: str) -> np.ndarray:
     return v / n
 
 
-def frame_points(points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margin: float = 1.1):
-    """A camera looking along ``direction`` that sees all ``points`` (K, 3):
-    it looks at the centre c of their bounding box from the distance
-    margin * R / sin(fov / 2), R the largest |p - c|, so that the sphere of
-    radius R about c (and so every point) lies inside the cone of half-angle
-    fov / 2 (``fov``: the smaller field of view of the image, rad).
+class Viewport(NamedTuple):
+    """The shape of a browser's image and the part of it the scene may use:
+    ``aspect`` = image width / height, ``panel`` = the fraction of the width
+    a control panel covers on the right (0: none)."""
+
+    aspect: float = 1.0
+    panel: float = 0.0
+
+
+#: The largest share of an image's width a panel may take from the scene.
+MAX_PANEL = 0.5
+
+
+def viewport(image_width: float, image_height: float, panel_width: float = 0.0) -> Viewport:
+    """The :class:`Viewport` of an image of ``image_width`` x ``image_height``
+    pixels with a panel ``panel_width`` pixels wide over its right side
+    (panel = panel_width / image_width, at most :data:`MAX_PANEL`). ValueError
+    unless the sizes are finite and positive (the panel's non-negative)."""
+    w, h, p = float(image_width), float(image_height), float(panel_width)
+    if not (math.isfinite(w) and math.isfinite(h) and w > 0.0 and h > 0.0):
+        raise ValueError(f"image size must be finite and positive; got {image_width!r} x {image_height!r}")
+    if not (math.isfinite(p) and p >= 0.0):
+        raise ValueError(f"panel width must be finite and non-negative; got {panel_width!r}")
+    return Viewport(w / h, min(p / w, MAX_PANEL))
+
+
+def frame_points(
+    points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margin: float = 1.1, view: Viewport = Viewport()
+):
+    """A camera looking along ``direction`` that sees all ``points`` (K, 3) in
+    the free part of its image (``view``: the image's shape, a panel over its
+    right side; ``fov``: the image's vertical field of view, rad).
+
+    The centre c of the points' bounding box and the largest |p - c| = R give
+    a sphere that holds them all. The free part, (1 - panel) * aspect image
+    heights wide, has the half-angle a = atan(min(1, (1 - panel) * aspect) *
+    tan(fov / 2)) across its narrower side; from the distance
+    D = margin * R / sin(a) the sphere fits in it. The camera is moved
+    sideways (camera and look-at alike, along the image's right) by
+    panel * aspect * D * tan(fov / 2), so that c is drawn at the middle of the
+    free part rather than of the image (exact on the axis; off it the sphere's
+    image stretches by a few percent, which a margin of 1.1 covers).
     Returns (position, look_at, up), each (3,); ``up`` is the given one,
     normalised (a world up the orbit keeps; ValueError if it is parallel to
     ``direction``)."""
@@ -367,14 +407,22 @@ def frame_points(points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margi
         raise ValueError(f"fov must be in (0, pi) rad; got {fov!r}")
     if not (np.isfinite(margin) and margin >= 1.0):
         raise ValueError(f"margin must be at least 1; got {margin!r}")
-    view = _unit(direction, "direction")
+    aspect, panel = float(view.aspect), float(view.panel)
+    if not (np.isfinite(aspect) and aspect > 0.0 and np.isfinite(panel) and 0.0 <= panel <= MAX_PANEL):
+        raise ValueError(f"view must have aspect > 0 and panel in [0, {MAX_PANEL}]; got {tuple(view)}")
+    forward = _unit(direction, "direction")
     u = _unit(up, "up")
-    if np.linalg.norm(np.cross(u, view)) < 1e-6:
+    if np.linalg.norm(np.cross(u, forward)) < 1e-6:
         raise ValueError("up must not be parallel to direction")
     center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     radius = max(float(np.max(np.linalg.norm(pts - center, axis=1))), 1e-3)
-    distance = float(margin) * radius / math.sin(0.5 * f)
-    return center - distance * view, center, u
+    tan_half = math.tan(0.5 * f)
+    half_angle = math.atan(min(1.0, (1.0 - panel) * aspect) * tan_half)
+    distance = float(margin) * radius / math.sin(half_angle)
+    right = np.cross(forward, u)
+    right /= np.linalg.norm(right)
+    look_at = center + panel * aspect * distance * tan_half * right
+    return look_at - distance * forward, look_at, u
 
 
 def approach_direction(tangent, separation, velocity=None, up=(0.0, 0.0, 1.0), elevation: float = 0.35):
@@ -453,17 +501,20 @@ def closest_approach(q, d: float, body_radius: float, paths, radii) -> Optional[
     return Approach(i, j, float(xi[0]), p[0], flat[k].copy(), velocity, float(h[k]))
 
 
-def approach_view(q, d: float, approach: Approach, span: float, fov: float = 0.96, up=(0.0, 0.0, 1.0)):
+def approach_view(
+    q, d: float, approach: Approach, span: float, fov: float = 0.96, up=(0.0, 0.0, 1.0), view: Viewport = Viewport()
+):
     """A camera looking at the midpoint of an :class:`Approach` from
     :func:`approach_direction` and framing a sphere of diameter ``span``
-    (or the gap, if larger) about it: (position, look_at, up)."""
+    (or the gap, if larger) about it in the free part of ``view``
+    (:func:`frame_points`): (position, look_at, up)."""
     a, b = approach.body_point, approach.obstacle_point
     mid = 0.5 * (a + b)
     half = 0.5 * max(float(span), float(np.linalg.norm(b - a)))
     box = mid + half * np.vstack([np.eye(3), -np.eye(3)])
     t = kinematics.tangent(q, approach.xi, d)
     gap = (b - a) if approach.clearance > 0 else None
-    return frame_points(box, approach_direction(t, gap, approach.velocity, up), up, fov, margin=1.0)
+    return frame_points(box, approach_direction(t, gap, approach.velocity, up), up, fov, 1.0, view)
 
 
 #: Named viewing directions (camera towards the scene) and their up vectors.
@@ -474,10 +525,11 @@ PRESET_DIRECTIONS = {
 }
 
 
-def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65):
-    """Camera poses (position, look_at, up) framing a scenario: the arm (at
-    tendon lengths ``q``, default its q0), its target and every obstacle's
-    path over the duration. Keys: ``front``, ``side``, ``top``
+def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65, view: Viewport = Viewport()):
+    """Camera poses (position, look_at, up) framing a scenario in the free
+    part of ``view`` (:func:`frame_points`): the arm (at tendon lengths
+    ``q``, default its q0), its target and every obstacle's path over the
+    duration. Keys: ``front``, ``side``, ``top``
     (:data:`PRESET_DIRECTIONS`), ``path`` (along the first moving obstacle's
     path: from where it starts towards where it ends; the front view when no
     obstacle moves), ``approach`` (across the closest approach of the paths
@@ -500,22 +552,22 @@ def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65):
     for path, r in zip(paths, radii, strict=True):
         pts.append(np.concatenate([path + r * e for e in axes]))
     allpts = np.concatenate(pts)
-    out = {name: frame_points(allpts, view, up, fov) for name, (view, up) in PRESET_DIRECTIONS.items()}
+    out = {name: frame_points(allpts, ahead, up, fov, view=view) for name, (ahead, up) in PRESET_DIRECTIONS.items()}
     out["path"] = out["front"]
     for path in paths:
         travel = path[-1] - path[0]
         length = float(np.linalg.norm(travel))
         if length > 1e-6:
             up = (0.0, 0.0, 1.0) if abs(travel[2]) < 0.9 * length else (0.0, 1.0, 0.0)
-            out["path"] = frame_points(allpts, travel, up, fov)
+            out["path"] = frame_points(allpts, travel, up, fov, view=view)
             break
     near = closest_approach(q, robot.d, robot.radius, paths, radii)
     if near is None:
         front = np.array(PRESET_DIRECTIONS["front"][0]) * math.cos(0.35) - np.array([0, 0, math.sin(0.35)])
         out["approach"] = out["front"]
-        out["scenario"] = frame_points(allpts, front, (0.0, 0.0, 1.0), fov)
+        out["scenario"] = frame_points(allpts, front, (0.0, 0.0, 1.0), fov, view=view)
         return out
-    out["approach"] = approach_view(q, robot.d, near, 4.0 * (robot.radius + radii.max()), fov)
-    view = near.obstacle_point - out["approach"][0]  # the approach's viewing direction
-    out["scenario"] = frame_points(allpts, view, (0.0, 0.0, 1.0), fov)
+    out["approach"] = approach_view(q, robot.d, near, 4.0 * (robot.radius + radii.max()), fov, view=view)
+    position, look_at, _ = out["approach"]
+    out["scenario"] = frame_points(allpts, look_at - position, (0.0, 0.0, 1.0), fov, view=view)
     return out

@@ -144,9 +144,13 @@ def test_screenshots_hide_the_gizmos_during_the_render_and_restore_them(app, mon
 
 def test_camera_presets_set_the_clients_camera(app):
     client = FakeClient()
+    # framed for this browser's 64 x 48 image, left of the control panel
+    fov = scene_mod.INITIAL_CAMERA["fov"]
+    own = viz.camera_presets(app.sim.scenario, fov=fov, view=viz.viewport(64, 48, scene_mod.PANEL_PX))
+    assert own["front"][0][0] != pytest.approx(app.scene.presets["front"][0][0])  # not the assumed laptop's
     for key in scene_mod.PRESETS.values():
         app.camera_preset(client, key)
-        want = app.scene.presets["approach" if key == "follow" else key]
+        want = own["approach" if key == "follow" else key]
         np.testing.assert_allclose(client.camera.position, want[0])
         np.testing.assert_allclose(client.camera.look_at, want[1])
         np.testing.assert_allclose(client.camera.up_direction, want[2])
@@ -159,6 +163,27 @@ def test_camera_presets_set_the_clients_camera(app):
     before = client.camera.position
     app.camera_preset(client, "nowhere")
     assert client.camera.position is before and "unknown camera preset" in app.status.text()
+
+
+def test_a_browser_that_has_not_sent_its_camera_gets_the_assumed_laptop_view():
+    class Unsent:
+        @property
+        def image_width(self):
+            raise AssertionError("no camera yet")  # what viser does
+
+        image_height = image_width
+
+    class Client:
+        camera = Unsent()
+
+    class Zero:
+        camera = type("C", (), {"image_width": 0, "image_height": 720})()
+
+    laptop = viz.viewport(*scene_mod.ASSUMED_IMAGE, scene_mod.PANEL_PX)
+    assert scene_mod.client_viewport(Client()) == laptop
+    assert scene_mod.client_viewport(Zero()) == laptop  # a size a browser may send, refused
+    assert scene_mod.client_viewport(None) == laptop
+    assert laptop.panel == pytest.approx(335 / 1280) and laptop.aspect == pytest.approx(16 / 9)
 
 
 def test_the_initial_camera_sees_the_closest_approach_side_on(app):

@@ -224,6 +224,53 @@ def test_frame_points_sees_a_sphere_from_the_closed_form_distance():
         viz.frame_points(pts, (0, 1, 0), fov=4.0)
 
 
+def pixel(position, look_at, up, fov, width, height, p):
+    """Where a pinhole camera at ``position`` looking at ``look_at`` (vertical
+    field of view ``fov``) draws point ``p`` in a width x height image (y down)."""
+    forward = (look_at - position) / np.linalg.norm(look_at - position)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    v = p - position
+    f = (height / 2.0) / np.tan(fov / 2.0)
+    z = v @ forward
+    return width / 2.0 + f * (v @ right) / z, height / 2.0 + f * (v @ down) / z
+
+
+@pytest.mark.parametrize("size", [(1100, 700), (1280, 720), (1920, 1080), (800, 900)])
+def test_frame_points_leaves_the_panel_side_of_the_image_free(size):
+    width, height = size
+    fov, panel_px = 0.96, 335
+    rng = np.random.default_rng(1)
+    c, R = np.array([0.0, 0.003, 0.06]), 0.09
+    u = rng.normal(size=(2000, 3))
+    pts = c + R * u / np.linalg.norm(u, axis=1)[:, None]
+    pts = np.vstack([pts, c + R * np.vstack([np.eye(3), -np.eye(3)])])  # the box centre is c
+    view = viz.viewport(width, height, panel_px)
+    assert view.aspect == pytest.approx(width / height) and view.panel == pytest.approx(min(panel_px / width, 0.5))
+    free = width * (1.0 - view.panel)
+    for direction, up in ((0, 1, 0), (0, 0, 1)), ((-1, 0.3, -0.4), (0, 0, 1)), ((0, 0, -1), (0, 1, 0)):
+        pos, look, up_ = viz.frame_points(pts, direction, up, fov, view=view)
+        xy = np.array([pixel(pos, look, up_, fov, width, height, p) for p in pts])
+        # every point inside the free part of the image (left of the panel) ...
+        assert xy[:, 0].min() > 0 and xy[:, 0].max() < free and xy[:, 1].min() > 0 and xy[:, 1].max() < height
+        # ... and centred in it
+        mid = pixel(pos, look, up_, fov, width, height, c)
+        assert mid[0] == pytest.approx(free / 2, abs=1e-6 * width) and mid[1] == pytest.approx(height / 2)
+
+
+def test_viewport_refuses_sizes_that_are_not_positive():
+    with pytest.raises(ValueError, match="image size must be finite and positive"):
+        viz.viewport(0, 720)
+    with pytest.raises(ValueError, match="image size must be finite and positive"):
+        viz.viewport(1280, float("nan"))
+    with pytest.raises(ValueError, match="panel width must be finite and non-negative"):
+        viz.viewport(1280, 720, -1)
+    assert viz.viewport(400, 720, 335).panel == viz.MAX_PANEL
+    with pytest.raises(ValueError, match="view must have aspect"):
+        viz.frame_points(np.zeros((2, 3)), (0, 1, 0), view=viz.Viewport(1.0, 0.9))
+
+
 def test_closest_approach_of_a_straight_crossing():
     # a straight 100 mm arm; an obstacle crossing along x at height 40 mm, 30 mm off in y
     q = np.full(3, 0.1)
