@@ -30,7 +30,16 @@ from continuum import kinematics, viz
 from .actions import Actions
 from .palette import TENDON_COLOURS
 
-__all__ = ["SceneView", "INITIAL_CAMERA", "LEGEND", "PRESETS", "PANEL_PX", "client_viewport", "gizmo_scale", "legend_html"]
+__all__ = [
+    "SceneView",
+    "INITIAL_CAMERA",
+    "LEGEND",
+    "PRESETS",
+    "PANEL_PX",
+    "client_viewport",
+    "gizmo_scale",
+    "legend_html",
+]
 
 # colours (RGB 0-255), all readable on the white background
 TRUTH = (52, 120, 196)
@@ -386,7 +395,9 @@ class SceneView:
                     self._followers.discard(cid)
             else:
                 view = client_viewport(client)
-                _set_camera(client, viz.approach_view(tick.q_true, robot.d, near, span, INITIAL_CAMERA["fov"], view=view))
+                _set_camera(
+                    client, viz.approach_view(tick.q_true, robot.d, near, span, INITIAL_CAMERA["fov"], view=view)
+                )
 
     # ---- screenshots ------------------------------------------------------------------
     @contextlib.contextmanager

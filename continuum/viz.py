@@ -65,6 +65,7 @@ __all__ = [
     "Viewport",
     "viewport",
     "MAX_PANEL",
+    "SQUARE",
 ]
 
 _EPS = 1e-12
@@ -365,6 +366,8 @@ class Viewport(NamedTuple):
 
 #: The largest share of an image's width a panel may take from the scene.
 MAX_PANEL = 0.5
+#: A square image with no panel (the framing functions' default).
+SQUARE = Viewport()
 
 
 def viewport(image_width: float, image_height: float, panel_width: float = 0.0) -> Viewport:
@@ -381,7 +384,7 @@ def viewport(image_width: float, image_height: float, panel_width: float = 0.0) 
 
 
 def frame_points(
-    points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margin: float = 1.1, view: Viewport = Viewport()
+    points, direction, up=(0.0, 0.0, 1.0), fov: float = 0.96, margin: float = 1.1, view: Viewport = SQUARE
 ):
     """A camera looking along ``direction`` that sees all ``points`` (K, 3) in
     the free part of its image (``view``: the image's shape, a panel over its
@@ -502,7 +505,7 @@ def closest_approach(q, d: float, body_radius: float, paths, radii) -> Optional[
 
 
 def approach_view(
-    q, d: float, approach: Approach, span: float, fov: float = 0.96, up=(0.0, 0.0, 1.0), view: Viewport = Viewport()
+    q, d: float, approach: Approach, span: float, fov: float = 0.96, up=(0.0, 0.0, 1.0), view: Viewport = SQUARE
 ):
     """A camera looking at the midpoint of an :class:`Approach` from
     :func:`approach_direction` and framing a sphere of diameter ``span``
@@ -525,7 +528,7 @@ PRESET_DIRECTIONS = {
 }
 
 
-def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65, view: Viewport = Viewport()):
+def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65, view: Viewport = SQUARE):
     """Camera poses (position, look_at, up) framing a scenario in the free
     part of ``view`` (:func:`frame_points`): the arm (at tendon lengths
     ``q``, default its q0), its target and every obstacle's path over the
