@@ -186,6 +186,39 @@ def test_a_browser_that_has_not_sent_its_camera_gets_the_assumed_laptop_view():
     assert laptop.panel == pytest.approx(335 / 1280) and laptop.aspect == pytest.approx(16 / 9)
 
 
+def pixel(pose, fov, width, height, p):
+    """Where a pinhole camera pose (position, look_at, up) with vertical field
+    of view ``fov`` draws point ``p`` in a width x height image (y down)."""
+    position, look_at, up = (np.asarray(v, dtype=float) for v in pose)
+    forward = (look_at - position) / np.linalg.norm(look_at - position)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    v = p - position
+    f = (height / 2.0) / np.tan(fov / 2.0)
+    z = v @ forward
+    return width / 2.0 + f * (v @ right) / z, height / 2.0 - f * (v @ np.cross(right, forward)) / z
+
+
+@pytest.mark.parametrize("size", [(1100, 700), (1280, 720)])
+def test_the_presets_keep_the_obstacles_path_out_from_under_the_panel(app, size):
+    # what lies under viser's control panel can be neither seen nor dragged: every preset draws the
+    # obstacle's whole path (and its spot 60 mm beside the body) left of the panel
+    width, height = size
+    fov = scene_mod.INITIAL_CAMERA["fov"]
+    sc = app.sim.scenario
+    presets = viz.camera_presets(sc, fov=fov, view=viz.viewport(width, height, scene_mod.PANEL_PX))
+    points = np.vstack([viz.obstacle_paths(sc)[0], [[0.06, 0.0025, 0.05]]])
+    for key in ("front", "side", "top", "path", "scenario"):
+        xs = [pixel(presets[key], fov, width, height, p)[0] for p in points]
+        assert 0 < min(xs) and max(xs) < width - scene_mod.PANEL_PX, key
+    # the close-up of the closest approach has it in the middle of the free part
+    near = viz.closest_approach(sc.robot.q0, sc.robot.d, sc.robot.radius, viz.obstacle_paths(sc), [0.005])
+    x, _ = pixel(presets["approach"], fov, width, height, 0.5 * (near.body_point + near.obstacle_point))
+    assert x == pytest.approx((width - scene_mod.PANEL_PX) / 2, abs=1.0)
+    # the initial camera is the laptop's whole-scenario view
+    np.testing.assert_allclose(app.server.initial_camera.look_at, app.scene.presets["scenario"][1])
+
+
 def test_the_initial_camera_sees_the_closest_approach_side_on(app):
     sc = app.sim.scenario
     pos, look, _ = app.scene.presets["scenario"]
