@@ -55,11 +55,11 @@ SHELL = (150, 160, 190)
 V_ATT = (20, 170, 60)
 V_REP = (130, 50, 200)
 
-#: What each colour means (the View folder's legend): colour, what.
+#: What the scene's colours mean, (colour, words), for the panel's (View folder) and the player's legend.
 LEGEND = (
-    (TRUTH, "true body"),
-    (GHOST, "estimated body (translucent)"),
-    (CONTACT, "body touching an obstacle (collision)"),
+    (TRUTH, "true arm"),
+    (GHOST, "estimated arm (EKF, translucent)"),
+    (CONTACT, "arm touching an obstacle (collision)"),
     (OBSTACLE, "obstacle (red while it touches)"),
     (SHELL, "rho0 influence shell"),
     (PSP, "PSP collars (active one teal)"),
