@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -1034,6 +1034,7 @@ class OnlineSummary:
         self._metrics = BatchMetrics(
             1, [int(steps)], float(scenario.dt), [has_target], [moving], len(scenario.obstacles)
         )
+        self._rank: Optional[int] = None
 
     def add(self, tick) -> None:
         """Count one tick."""
@@ -1055,11 +1056,15 @@ class OnlineSummary:
             hold=one(str(tick.plan.status).startswith("hold")),
             converged=one(bool(tick.converged)),
             nonfinite=one(bool(tick.nonfinite or not finite)),
-            dropped=one(tick.tip_meas is None),
+            dropped=one(tick.measurements is None),
         )
+        rank = int(tick.observability_rank)
+        self._rank = rank if self._rank is None else min(self._rank, rank)
 
     def summary(self, scenario: Scenario, wall_s: float) -> dict:
         """The summary of the ticks added so far (``scenario``: the one that ran)."""
         s = self._metrics.summary(0, scenario, float(wall_s))
         s["steps_per_s"] = json_safe(s["steps"] / wall_s) if wall_s > 0 else None
+        s["segments"] = int(scenario.robot.n_segments)
+        s["observability_rank"] = self._rank
         return s

@@ -319,6 +319,27 @@ def _has_entries(path: Path) -> bool:
         raise UsageError(f"--out: cannot list directory {str(path)!r}: {exc.strerror or exc}") from None
 
 
+def observability_warning(scenario) -> Optional[str]:
+    """A line saying the trackers cannot observe every tendon at the initial
+    pose (rank of the stacked trackers' Jacobian below 3N), or None."""
+    import numpy as np
+
+    from . import kinematics
+    from .params import sensor_points
+
+    robot = scenario.robot
+    points = sensor_points(scenario)
+    _, rank, _ = kinematics.observability(np.asarray(robot.q0_all), robot.ds, points)
+    full = 3 * robot.n_segments
+    if rank >= full:
+        return None
+    shown = ", ".join(f"{x:g}" for x in points)
+    return (
+        f"the trackers at xi = {shown} observe rank {rank} of {full}: the EKF cannot tell every tendon "
+        f"apart; track every segment's end ([sensor] points = {[float(k) for k in range(1, full // 3 + 1)]})"
+    )
+
+
 def _cmd_run(args, out, err) -> int:
     scenario = scenarios.load_scenario(args.scenario)
     if args.paper:
@@ -331,6 +352,9 @@ def _cmd_run(args, out, err) -> int:
     from .simulation import Simulation
 
     sim = Simulation(scenario)
+    warning = observability_warning(scenario)
+    if warning:
+        err.write(f"{PROG}: warning: {warning}\n")
     steps = int(round(scenario.duration / scenario.dt))
     recorder = None
     if out_dir is not None:

@@ -70,10 +70,15 @@ def _title(fig: Figure, scenario, what: str) -> None:
 
 
 def plot_tendons(arrays: Dict[str, np.ndarray], scenario) -> Figure:
-    """Fig. 5a/6a: true (red) and estimated (blue) tendon lengths, mm. The
-    estimate starts at the initial guess (the first tick's prediction)."""
+    """Fig. 5a/6a: true (red) and estimated (blue) tendon lengths, mm, one
+    panel per tendon (three per segment, a column per segment). The estimate
+    starts at the initial guess (the first tick's prediction)."""
+    segments = arrays["q_true"].shape[1] // 3
     fig = _new("tendons.png")
-    axes = fig.subplots(3, 1, sharex=True)
+    if segments > 1:
+        fig.set_size_inches(4.5 * segments, 7.5)
+    grid = fig.subplots(3, segments, sharex=True, squeeze=False)
+    axes = [grid[i % 3, i // 3] for i in range(3 * segments)]
     t = arrays["t"]
     if "q_prior" in arrays:  # start the estimate's line at the initial guess
         t_est = np.concatenate([t[:1], t])
@@ -83,10 +88,12 @@ def plot_tendons(arrays: Dict[str, np.ndarray], scenario) -> Figure:
     for i, ax in enumerate(axes):
         ax.plot(t, arrays["q_true"][:, i] * _MM, color=_TRUE, lw=1.8, label="true")
         ax.plot(t_est, q_est[:, i] * _MM, color=_EST, lw=1.2, ls="--", label="estimated (EKF)")
-        ax.set_ylabel(f"$l_{i + 1}$ (mm)")
+        label = f"$l_{i + 1}$" if segments == 1 else f"segment {i // 3 + 1}: $l_{i % 3 + 1}$"
+        ax.set_ylabel(f"{label} (mm)")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=9)
-    axes[-1].set_xlabel("t (s)")
+    for ax in grid[-1]:
+        ax.set_xlabel("t (s)")
     _title(fig, scenario, "tendon lengths, true vs estimated")
     return fig
 
@@ -227,10 +234,12 @@ def _sphere(center, radius, n: int = 16):
     return x, y, z
 
 
-def _tube(q, d: float, radius: float, n_along: int = 16, n_around: int = 14):
-    """Surface grid of the body tube around the backbone (frames of eq. 5)."""
-    xi = np.linspace(0.0, 1.0, n_along)
-    T = kinematics.transform(q, xi, d)  # (N, 4, 4)
+def _tube(q, d, radius: float, n_along: int = 16, n_around: int = 14):
+    """Surface grid of the body tube around the backbone (frames of eq. 5),
+    ``n_along`` rings per segment."""
+    segments = kinematics.segment_count(q)
+    xi = np.linspace(0.0, float(segments), (n_along - 1) * segments + 1)
+    T = kinematics.transform(q, xi, d, twist_free=segments > 1)  # (N, 4, 4)
     ang = np.linspace(0, 2 * np.pi, n_around)
     ring = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], axis=-1) * radius  # (K, 3)
     pts = T[:, None, :3, 3] + np.einsum("nij,kj->nki", T[:, :3, :3], ring)  # (N, K, 3)
@@ -279,8 +288,10 @@ def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Optional[S
     with their path dotted, the target a red dot, a circle target's path red."""
     fig = _new("snapshots.png")
     idx = list(snapshot_instants(arrays) if instants is None else instants)
-    d = float(scenario.robot.d)
-    xi = np.linspace(0.0, 1.0, 41)
+    d = scenario.robot.ds
+    segments = scenario.robot.n_segments
+    xi = np.linspace(0.0, float(segments), 40 * segments + 1)
+    junctions = np.arange(1.0, float(segments))
     psp = np.asarray(scenario.field.psp, dtype=float)
     circle = scenario.target.circle if scenario.target is not None else None
     has_target = scenario.target is not None and (scenario.target.position is not None or circle is not None)
@@ -309,6 +320,9 @@ def plot_snapshots(arrays: Dict[str, np.ndarray], scenario, instants: Optional[S
         _draw_obstacles(ax, i, opos, orad, present, lo, hi)
         ax.plot(bt[:, 0], bt[:, 1], bt[:, 2], color=_TRUE, lw=2.5, label="true backbone")
         ax.plot(be[:, 0], be[:, 1], be[:, 2], color=_EST, lw=1.6, ls="--", label="estimated")
+        if len(junctions):
+            pj = kinematics.position(q_t, junctions, d) * _MM
+            ax.scatter(pj[:, 0], pj[:, 1], pj[:, 2], color=_TRUE, marker="D", s=22, depthshade=False, label="junction")
         pp = kinematics.position(q_e, psp, d) * _MM
         ax.scatter(pp[:, 0], pp[:, 1], pp[:, 2], color=_EST, s=18, depthshade=False, label="PSPs (estimated)")
         active = int(arrays["active_psp"][i])

@@ -157,7 +157,7 @@ def summarize(ticks: Sequence, scenario, wall_s: float) -> dict:
     t = np.array([tk.t for tk in ticks], dtype=float)
     tip_true = np.array([tk.tip_true for tk in ticks], dtype=float).reshape(n, 3)
     tip_est = np.array([tk.tip_est for tk in ticks], dtype=float).reshape(n, 3)
-    q_err = np.abs(np.array([tk.q_est - tk.q_true for tk in ticks], dtype=float).reshape(n, 3))
+    q_err = np.abs(np.array([tk.q_est - tk.q_true for tk in ticks], dtype=float).reshape(n, -1))
     tip_est_err = np.linalg.norm(tip_est - tip_true, axis=1)
     clear = [tk.clearance_true for tk in ticks if tk.clearance_true is not None]
 
@@ -209,7 +209,9 @@ def summarize(ticks: Sequence, scenario, wall_s: float) -> dict:
         "saturated_steps": int(sum(1 for tk in ticks if tk.saturated)),
         "hold_steps": int(sum(1 for tk in ticks if str(tk.plan.status).startswith("hold"))),
         "unconverged_steps": int(sum(1 for tk in ticks if not tk.converged)),
-        "dropout_steps": int(sum(1 for tk in ticks if tk.tip_meas is None)),
+        "dropout_steps": int(sum(1 for tk in ticks if tk.measurements is None)),
+        "segments": int(scenario.robot.n_segments),
+        "observability_rank": min((int(tk.observability_rank) for tk in ticks), default=None),
     }
     if clear:
         j = int(np.argmin([tk.clearance_true if tk.clearance_true is not None else math.inf for tk in ticks]))

@@ -6,22 +6,24 @@ out of one :class:`~continuum.simulation.Tick` as plain Python values, so
 ticks can be dropped afterwards.
 
 Columns of :meth:`Recorder.arrays` (N ticks, M = the most obstacles seen in
-any tick; SI units):
+any tick, 3S tendons of an arm of S segments, base segment first; SI units):
 
 ===================== ========= ===============================================
 name                  shape     meaning
 ===================== ========= ===============================================
 k, t                  (N,)      tick index, time (s)
-q_true, q_est         (N, 3)    true / estimated tendon lengths (m)
-q_prior               (N, 3)    the EKF's prediction before each tick's update (m)
-P_diag                (N, 3)    diagonal of the estimate covariance (m^2)
+q_true, q_est         (N, 3S)   true / estimated tendon lengths (m)
+q_prior               (N, 3S)   the EKF's prediction before each tick's update (m)
+P_diag                (N, 3S)   diagonal of the estimate covariance (m^2)
 tip_true, tip_est     (N, 3)    true / estimated tip position (m)
-tip_meas              (N, 3)    tracker reading; 0 where ``measured`` is False
+tip_meas              (N, 3)    the tip tracker's reading; 0 where ``measured``
+                                is False or no tracker is at the tip
 measured              (N,)      a measurement arrived this tick (no dropout)
-innovation            (N, 3)    EKF innovation; 0 where ``measured`` is False
+innovation            (N, 3)    EKF innovation of the last (most distal)
+                                tracker; 0 where ``measured`` is False
 nis                   (N,)      NIS; 0 where ``measured`` is False
 nees                  (N,)      NEES of the state estimate
-u, u_planned          (N, 3)    applied / planned tendon speeds (m/s)
+u, u_planned          (N, 3S)   applied / planned tendon speeds (m/s)
 target                (N, 3)    the tip's target this tick (m)
 target_velocity       (N, 3)    its velocity (m/s)
 has_obstacle          (N,)      at least one obstacle existed this tick
@@ -32,7 +34,7 @@ collision             (N,)      the true body intersects an obstacle
 converged             (N,)      the estimate passed the planner's gate
 tip_sigma             (N,)      tip std from P (m)
 windowed_nis          (N,)      windowed mean NIS; NaN before any update
-observability_cond    (N,)      condition number of the tip Jacobian
+observability_cond    (N,)      condition number of the trackers' Jacobian
 saturated, nonfinite  (N,)      motor clipping / a non-finite value caught
 v_att, v_rep          (N, 3)    attractive / repulsive velocity (m/s)
 active_psp            (N,)      index of the active PSP, -1 for none
@@ -44,8 +46,9 @@ obstacle_present      (N, M)    obstacle j existed in this tick
 ===================== ========= ===============================================
 
 In the CSV each vector column becomes one column per component (``q_true_1``
-.. ``q_true_3``, ``tip_true_x`` .. ``tip_true_z``, ``obstacle_1_x``,
-``obstacle_1_radius``, ``obstacle_1_present``...).
+.. ``q_true_3`` for one segment, .. ``q_true_6`` for two, ``tip_true_x`` ..
+``tip_true_z``, ``obstacle_1_x``, ``obstacle_1_radius``,
+``obstacle_1_present``...).
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ from typing import Dict, List
 
 import numpy as np
 
-__all__ = ["Recorder", "read_csv", "SCALAR_COLUMNS", "VECTOR_COLUMNS"]
+__all__ = ["Recorder", "read_csv", "SCALAR_COLUMNS", "VECTOR_COLUMNS", "TENDON_COLUMNS"]
 
 _NAN = math.nan
 
@@ -82,7 +85,8 @@ SCALAR_COLUMNS = {
     "active_xi": np.float64,
 }
 
-#: Per-tick 3-vector columns and the suffixes of their CSV components.
+#: Per-tick vector columns and the suffixes of their CSV components (the
+#: tendon columns are shown for one segment: they have 3S components).
 VECTOR_COLUMNS = {
     "q_true": ("1", "2", "3"),
     "q_prior": ("1", "2", "3"),
@@ -100,7 +104,21 @@ VECTOR_COLUMNS = {
     "v_rep": "xyz",
 }
 
+#: The columns with one component per tendon (3S for S segments).
+TENDON_COLUMNS = ("q_true", "q_prior", "q_est", "P_diag", "u", "u_planned")
+
 _ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _suffixes(name: str, tendons: int):
+    """CSV suffixes of column ``name``: 1..tendons for a tendon column."""
+    if name in TENDON_COLUMNS:
+        return tuple(str(i) for i in range(1, tendons + 1))
+    return VECTOR_COLUMNS[name]
+
+
+def _tendons(a) -> tuple:
+    return tuple(float(v) for v in np.asarray(a, dtype=float).reshape(-1))
 
 
 def _vec(a) -> tuple:
@@ -117,6 +135,8 @@ class Recorder:
     def __init__(self) -> None:
         self._rows: Dict[str, list] = {name: [] for name in (*SCALAR_COLUMNS, *VECTOR_COLUMNS, "status")}
         self._obstacles: List[tuple] = []  # per tick: ((x, y, z, r), ...)
+        self.tendons = 3
+        """Tendon components per tick (3S), set by the first tick."""
 
     def __len__(self) -> int:
         return len(self._rows["t"])
@@ -124,7 +144,14 @@ class Recorder:
     def append(self, tick) -> None:
         """Record one :class:`~continuum.simulation.Tick`."""
         rows = self._rows
-        measured = tick.tip_meas is not None
+        tendons = int(np.size(tick.q_true))
+        if len(self) == 0:
+            self.tendons = tendons
+        elif tendons != self.tendons:
+            raise ValueError(
+                f"a recording keeps one arm: this tick has {tendons} tendons, the first had {self.tendons}"
+            )
+        measured = getattr(tick, "measurements", tick.tip_meas) is not None
         plan = tick.plan
         has_obstacle = tick.clearance_true is not None
         scalars = {
@@ -147,16 +174,16 @@ class Recorder:
             "active_xi": _opt(plan.active_xi),
         }
         vectors = {
-            "q_true": _vec(tick.q_true),
-            "q_prior": _vec(tick.q_prior),
-            "q_est": _vec(tick.q_est),
-            "P_diag": (float(tick.P[0, 0]), float(tick.P[1, 1]), float(tick.P[2, 2])),
+            "q_true": _tendons(tick.q_true),
+            "q_prior": _tendons(tick.q_prior),
+            "q_est": _tendons(tick.q_est),
+            "P_diag": _tendons(np.diag(tick.P)),
             "tip_true": _vec(tick.tip_true),
             "tip_est": _vec(tick.tip_est),
-            "tip_meas": _vec(tick.tip_meas) if measured else _ZERO3,
-            "innovation": _vec(tick.innovation) if measured and tick.innovation is not None else _ZERO3,
-            "u": _vec(tick.u),
-            "u_planned": _vec(tick.u_planned),
+            "tip_meas": _vec(tick.tip_meas) if tick.tip_meas is not None else _ZERO3,
+            "innovation": _vec(tick.innovation[-3:]) if measured and tick.innovation is not None else _ZERO3,
+            "u": _tendons(tick.u),
+            "u_planned": _tendons(tick.u_planned),
             "target": _vec(tick.target) if tick.target is not None else (_NAN,) * 3,
             "target_velocity": _vec(tick.target_velocity) if tick.target_velocity is not None else _ZERO3,
             "v_att": _vec(plan.v_att),
@@ -182,7 +209,8 @@ class Recorder:
         for name, dtype in SCALAR_COLUMNS.items():
             out[name] = np.array(self._rows[name], dtype=dtype).reshape(n)
         for name in VECTOR_COLUMNS:
-            out[name] = np.array(self._rows[name], dtype=np.float64).reshape(n, 3)
+            width = self.tendons if name in TENDON_COLUMNS else 3
+            out[name] = np.array(self._rows[name], dtype=np.float64).reshape(n, width)
         out["status"] = np.array(self._rows["status"], dtype=np.str_).reshape(n)
         m = self.n_obstacles()
         positions = np.zeros((n, m, 3))
@@ -212,8 +240,8 @@ class Recorder:
         cols: Dict[str, np.ndarray] = {}
         for name in ("k", "t"):
             cols[name] = arrays[name]
-        for name, suffixes in VECTOR_COLUMNS.items():
-            for i, s in enumerate(suffixes):
+        for name in VECTOR_COLUMNS:
+            for i, s in enumerate(_suffixes(name, self.tendons)):
                 cols[f"{name}_{s}"] = arrays[name][:, i]
         for name in SCALAR_COLUMNS:
             if name not in cols:
@@ -284,8 +312,12 @@ def read_csv(path) -> Dict[str, np.ndarray]:
     out: Dict[str, np.ndarray] = {}
     for name, dtype in SCALAR_COLUMNS.items():
         out[name] = column(name, dtype)
-    for name, suffixes in VECTOR_COLUMNS.items():
-        out[name] = np.stack([column(f"{name}_{s}", np.float64) for s in suffixes], axis=1).reshape(n, 3)
+    tendons = sum(1 for name in names if name.startswith("q_true_"))
+    if tendons == 0 or tendons % 3:
+        raise ValueError(f"{path}: expected 3 tendon columns q_true_1.. per segment; found {tendons}")
+    for name in VECTOR_COLUMNS:
+        suffixes = _suffixes(name, tendons)
+        out[name] = np.stack([column(f"{name}_{s}", np.float64) for s in suffixes], axis=1).reshape(n, len(suffixes))
     out["status"] = np.array(columns.get("status", ()), dtype=np.str_).reshape(n)
     m = sum(1 for name in names if name.startswith("obstacle_") and name.endswith("_radius"))
     out["obstacle_positions"] = (

@@ -3,7 +3,8 @@
 One :meth:`Simulation.step` advances one tick; the headless runner and the
 browser app both call it. Within tick k (time t_k = k dt):
 
-1. the tracker measures the true tip p(q_k, 1) with Gaussian noise (or drops out);
+1. the trackers measure the true backbone points p(q_k, xi_j) at their xi_j
+   (the tip alone for one segment) with Gaussian noise (or all drop out);
 2. the EKF predicts with the speeds applied in the previous tick and updates
    with that measurement (eq. 22);
 3. the planner computes u_k from the estimate only (eq. 28-29);
@@ -26,7 +27,7 @@ import numpy as np
 
 from . import geometry, kinematics, validation
 from .estimation import Convergence, TendonEKF, as_covariance
-from .params import ObstacleSpec, Scenario
+from .params import ObstacleSpec, Scenario, sensor_points
 from .planning import ObstacleState, PlanInput, Planner, PlanResult
 from .validation import MAX_OBSTACLES, MAX_STEPS, ParameterError
 from .world import OBSTACLE_MOTIONS, ObstacleTrack, obstacle_position_at, target_at
@@ -43,26 +44,27 @@ class Tick:
     k: int
     t: float
     q_true: np.ndarray
-    """True tendon lengths at t, (3,)."""
+    """True tendon lengths at t, (3N,) for N segments, base segment first."""
     q_prior: np.ndarray
     """EKF prediction before this tick's update, (3,) (at tick 0: the initial
-    estimate x0 advanced by nothing, i.e. x0 itself)."""
+    estimate x0 advanced by nothing, i.e. x0 itself), (3N,)."""
     q_est: np.ndarray
-    """EKF estimate after this tick's update, (3,)."""
+    """EKF estimate after this tick's update, (3N,)."""
     P: np.ndarray
-    """Estimate covariance, (3, 3)."""
+    """Estimate covariance, (3N, 3N)."""
     tip_true: np.ndarray
     tip_est: np.ndarray
     tip_meas: Optional[np.ndarray]
-    """The noisy tracker reading (None on dropout)."""
+    """The noisy reading of the tracker at the tip (None on dropout, or when
+    no tracker is at the tip)."""
     innovation: Optional[np.ndarray]
     nis: Optional[float]
     nees: float
     """(q_est - q_true)^T P^-1 (q_est - q_true)."""
     u: np.ndarray
-    """Tendon speeds applied this tick (after motor saturation), (3,)."""
+    """Tendon speeds applied this tick (after motor saturation), (3N,)."""
     u_planned: np.ndarray
-    """What the planner asked for, (3,)."""
+    """What the planner asked for, (3N,)."""
     plan: PlanResult
     target: Optional[np.ndarray]
     target_velocity: Optional[np.ndarray]
@@ -84,10 +86,15 @@ class Tick:
     """Std of the estimated tip from P (sqrt of the largest eigenvalue of J P J^T), m."""
     windowed_nis: Optional[float]
     observability_cond: float
+    """cond of the stacked trackers' Jacobian at the estimate (inf when rank-deficient)."""
     saturated: bool
     """The motors clipped the planned speeds."""
     nonfinite: bool
     """Something non-finite was caught (and replaced) this tick."""
+    measurements: Optional[np.ndarray] = None
+    """Every tracker's noisy reading, (M, 3) in sensor order (None on dropout)."""
+    observability_rank: int = 3
+    """Rank of the stacked trackers' Jacobian at the estimate (3N: observable)."""
 
 
 class Simulation:
@@ -135,18 +142,28 @@ class Simulation:
         self._rng_process = np.random.default_rng(process_ss)
         robot = sc.robot
         self.k = 0
-        self.q_true = np.array(robot.q0, dtype=float)
+        self.q_true = np.array(robot.q0_all, dtype=float)
+        self.sensor_points = sensor_points(sc)
         P0 = as_covariance(sc.estimator.P0, "P0")
         if isinstance(sc.estimator.x0, str):
             x0 = np.random.default_rng(init_ss).multivariate_normal(self.q_true, P0)
         else:
             x0 = np.array(sc.estimator.x0, dtype=float)
-        self.ekf = TendonEKF(x0, P0, sc.estimator.Q, sc.estimator.R, sc.dt, robot.d, iterations=sc.estimator.iterations)
+        self.ekf = TendonEKF(
+            x0,
+            P0,
+            sc.estimator.Q,
+            sc.estimator.R,
+            sc.dt,
+            robot.ds,
+            iterations=sc.estimator.iterations,
+            sensors=self.sensor_points,
+        )
         self.planner = Planner(robot, sc.field, sc.safety)
-        self._tip0 = kinematics.position(self.q_true, 1.0, robot.d)
+        self._tip0 = kinematics.position(self.q_true, float(robot.n_segments), robot.ds)
         self._target_override: Optional[np.ndarray] = None
         self.obstacles: List[ObstacleTrack] = [ObstacleTrack(o, 0.0) for o in sc.obstacles]
-        self._u_prev = np.zeros(3)
+        self._u_prev = np.zeros(self.q_true.size)
 
     # ---- live changes ----------------------------------------------------------
     def _replace(self, **changes) -> None:
@@ -287,12 +304,18 @@ class Simulation:
         return [track.state() for track in self.obstacles]
 
     def _sense(self) -> Tuple[np.ndarray, Optional[np.ndarray]]:
-        """1. The tracker: the true tip and its noisy reading (None on dropout)."""
-        sensor = self._scenario.sensor
-        tip_true = kinematics.position(self.q_true, 1.0, self._scenario.robot.d)
-        if sensor.dropout > 0.0 and self._rng_dropout.random() < sensor.dropout:
+        """1. The trackers: the true tip and the noisy readings of every
+        tracked point, stacked (3M,) in sensor order (None on dropout)."""
+        sc = self._scenario
+        robot = sc.robot
+        tip_true = kinematics.position(self.q_true, float(robot.n_segments), robot.ds)
+        if sc.sensor.dropout > 0.0 and self._rng_dropout.random() < sc.sensor.dropout:
             return tip_true, None
-        return tip_true, tip_true + sensor.sigma * self._rng_sensor.standard_normal(3)
+        if self.sensor_points == (float(robot.n_segments),):
+            truth = tip_true  # the tip tracker alone
+        else:
+            truth = kinematics.position(self.q_true, np.asarray(self.sensor_points), robot.ds).reshape(-1)
+        return tip_true, truth + sc.sensor.sigma * self._rng_sensor.standard_normal(truth.size)
 
     def _estimate(self, z: Optional[np.ndarray]) -> Tuple[np.ndarray, Convergence]:
         """2. The EKF: predict with the previous speeds, update with ``z``;
@@ -312,8 +335,8 @@ class Simulation:
                 raise FloatingPointError("planner returned a non-finite command")
             return plan, u_planned, False
         except (np.linalg.LinAlgError, FloatingPointError, ValueError):
-            zero = np.zeros(3)
-            psp_points = kinematics.position(inp.q_hat, np.asarray(sc.field.psp), sc.robot.d)
+            zero = np.zeros(self.q_true.size)
+            psp_points = kinematics.position(inp.q_hat, np.asarray(sc.field.psp), sc.robot.ds)
             return (
                 PlanResult(u=zero, v_att=zero, v_rep=zero, psp_points=psp_points, status="stopped: planner failed"),
                 zero,
@@ -326,8 +349,8 @@ class Simulation:
         robot = self._scenario.robot
         q_next = self.q_true + self._scenario.dt * u
         if robot.process_sigma > 0.0:
-            q_next = q_next + robot.process_sigma * self._rng_process.standard_normal(3)
-        return np.clip(q_next, robot.q_min, robot.q_max)
+            q_next = q_next + robot.process_sigma * self._rng_process.standard_normal(q_next.size)
+        return np.clip(q_next, robot.q_min_all, robot.q_max_all)
 
     def _measure_truth(
         self,
@@ -345,6 +368,8 @@ class Simulation:
         robot = self._scenario.robot
         q_est, P = inp.q_hat, inp.P
         centres, radii, h, clearance, clearance_xi = self._clearances(inp.obstacles)
+        readings = None if z is None else z.reshape(-1, 3)
+        _, obs_rank, obs_cond = kinematics.observability(q_est, robot.ds, self.sensor_points)
         return Tick(
             k=self.k,
             t=self.t,
@@ -353,8 +378,8 @@ class Simulation:
             q_est=q_est,
             P=P,
             tip_true=tip_true,
-            tip_est=kinematics.position(q_est, 1.0, robot.d),
-            tip_meas=None if z is None else z.copy(),
+            tip_est=kinematics.position(q_est, float(robot.n_segments), robot.ds),
+            tip_meas=self._tip_reading(readings),
             innovation=self.ekf.innovation,
             nis=self.ekf.nis,
             nees=_nees(q_est - self.q_true, P),
@@ -372,10 +397,19 @@ class Simulation:
             converged=gate.converged,
             tip_sigma=gate.tip_sigma,
             windowed_nis=gate.windowed_nis,
-            observability_cond=_condition(kinematics.jacobian(q_est, 1.0, robot.d)),
+            observability_cond=obs_cond,
             saturated=bool(np.any(u != u_planned)),
             nonfinite=nonfinite,
+            measurements=None if readings is None else readings.copy(),
+            observability_rank=obs_rank,
         )
+
+    def _tip_reading(self, readings: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """The reading of the tracker at the tip (xi = N), if there is one."""
+        tip = float(self._scenario.robot.n_segments)
+        if readings is None or tip not in self.sensor_points:
+            return None
+        return readings[self.sensor_points.index(tip)].copy()
 
     def _clearances(self, obstacles: Sequence[ObstacleState]):
         """Centres (M, 3), radii (M,), each obstacle's clearance to the true
@@ -386,7 +420,7 @@ class Simulation:
         robot = self._scenario.robot
         centres = np.array([o.position for o in obstacles])
         radii = np.array([o.radius for o in obstacles])
-        h, xi_star = geometry.clearances(self.q_true, centres, radii, robot.radius, robot.d)
+        h, xi_star = geometry.clearances(self.q_true, centres, radii, robot.radius, robot.ds)
         j = int(np.argmin(h))
         return centres, radii, h, float(h[j]), float(xi_star[j])
 
@@ -411,9 +445,3 @@ def _nees(err: np.ndarray, P: np.ndarray) -> float:
         return float(err @ np.linalg.solve(P, err))
     except np.linalg.LinAlgError:
         return math.inf
-
-
-def _condition(J: np.ndarray) -> float:
-    """sigma_max / sigma_min of J (inf when singular)."""
-    sv = np.linalg.svd(J, compute_uv=False)
-    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf

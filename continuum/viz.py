@@ -209,19 +209,27 @@ def arrow_segments(origins, vectors, scale: float = 1.0, min_length: float = 1e-
     return np.stack([o, o + v], axis=1), visible
 
 
-def backbone_points(q, d: float = DEFAULT_D, n: int = 24) -> np.ndarray:
-    """``n`` points of the backbone from base to tip (eq. 5), (n, 3)."""
-    return kinematics.position(q, np.linspace(0.0, 1.0, n), d)
+def backbone_points(q, d=DEFAULT_D, n: int = 24) -> np.ndarray:
+    """``n`` points per segment of the backbone from base to tip (eq. 5),
+    ((n - 1) N + 1, 3) for N segments (n for one)."""
+    segments = kinematics.segment_count(q)
+    return kinematics.position(q, np.linspace(0.0, float(segments), (n - 1) * segments + 1), d)
 
 
-def tendon_polylines(q, d: float = DEFAULT_D, n: int = 24) -> np.ndarray:
-    """The three tendons as polylines, (3, n, 3): tendon i sits at angle
-    ``kinematics.TENDON_ANGLES[i]`` and radius d in the cross-section, which
-    the torsion-free frame carries along the backbone."""
-    T = kinematics.transform(q, np.linspace(0.0, 1.0, n), d, twist_free=True)  # (n, 4, 4)
+def tendon_polylines(q, d=DEFAULT_D, n: int = 24) -> np.ndarray:
+    """Every segment's three tendons as polylines along that segment,
+    (3N, n, 3), segment by segment: tendon i of segment k sits at angle
+    ``kinematics.TENDON_ANGLES[i]`` and radius d_k in the cross-section,
+    which the torsion-free frame carries along the backbone."""
+    segments = kinematics.segment_count(q)
+    ds = np.broadcast_to(np.asarray(d, dtype=float), (segments,))
     ang = np.asarray(kinematics.TENDON_ANGLES)
-    local = d * np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], axis=-1)  # (3, 3)
-    return T[None, :, :3, 3] + np.einsum("nij,kj->kni", T[:, :3, :3], local)
+    ring = np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], axis=-1)  # (3, 3)
+    lines = []
+    for k in range(segments):
+        T = kinematics.transform(q, np.linspace(float(k), k + 1.0, n), d, twist_free=True)  # (n, 4, 4)
+        lines.append(T[None, :, :3, 3] + np.einsum("nij,kj->kni", T[:, :3, :3], ds[k] * ring))
+    return np.concatenate(lines, axis=0)
 
 
 def sphere_wireframe(radius: float, n_lat: int = 5, n_lon: int = 6, n_seg: int = 48) -> np.ndarray:
