@@ -171,7 +171,7 @@ class Simulation:
 
     def _changed(self, table: str, changes) -> Any:
         """The scenario's record ``table`` with ``changes``, checked (nothing is applied)."""
-        return validation.check_changes(table, getattr(self._scenario, table), changes)
+        return validation.check_changes(table, getattr(self._scenario, table), changes, self._scenario)
 
     def set_planner(self, mode: str) -> None:
         """Switch the planner (one of the registered ``continuum.planning.names()``)."""

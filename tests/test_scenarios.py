@@ -25,6 +25,8 @@ from continuum.params import (
     Scenario,
     SensorParams,
     TargetSpec,
+    default_psp,
+    sensor_points,
 )
 from continuum.scenarios import ScenarioError, load_scenario, parse_scenario
 
@@ -84,7 +86,16 @@ def _write(tmp_path, text, name="bad.toml"):
 
 def test_builtins_load_with_their_names_and_descriptions():
     names = scenarios.builtin_names()
-    assert names == ("zero-input", "circle", "obstacle-tip", "obstacle-mid-x", "obstacle-mid-y")
+    assert names == (
+        "zero-input",
+        "circle",
+        "obstacle-tip",
+        "obstacle-mid-x",
+        "obstacle-mid-y",
+        "three-segment-mid-x",
+        "two-segment-junction-y",
+        "two-segment-mid-x",
+    )
     for name in names:
         sc = load_scenario(name)
         assert sc.name == name
@@ -122,7 +133,14 @@ def test_builtins_match_the_figures_they_reproduce():
 def test_builtins_use_the_params_defaults_elsewhere():
     for name in scenarios.builtin_names():
         sc = load_scenario(name)
-        assert sc.robot == RobotParams() and sc.sensor == SensorParams() and sc.field == FieldParams()
+        if sc.robot.n_segments == 1:
+            assert sc.robot == RobotParams() and sc.sensor == SensorParams() and sc.field == FieldParams()
+        else:  # the multi-segment ones: the default body, speed, trackers and field per segment
+            n = sc.robot.n_segments
+            assert dataclasses.replace(sc.robot, segments=()) == RobotParams()
+            assert sensor_points(sc) == tuple(float(k) for k in range(1, n + 1))
+            assert sc.field == dataclasses.replace(FieldParams(), psp=default_psp(n))
+            assert sum(seg.q0[0] for seg in sc.robot.segments) == pytest.approx(0.1)
         assert sc.safety == SafetyParams() and sc.dt == 0.025
         # the filter's default R matches the simulated sigma (not Table I's 2.5e-7)
         assert sc.estimator.R == pytest.approx(sc.sensor.sigma**2)
