@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Deque, Optional, Tuple, Union
+from typing import Deque, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -167,7 +167,7 @@ class TendonEKF:
         Q,
         R,
         dt: float,
-        d: float = DEFAULT_D,
+        d: Union[float, Sequence[float]] = DEFAULT_D,
         nis_window: int = 40,
         iterations: int = 1,
         tol: float = 1e-5,

@@ -157,7 +157,8 @@ def summarize(ticks: Sequence, scenario, wall_s: float) -> dict:
     t = np.array([tk.t for tk in ticks], dtype=float)
     tip_true = np.array([tk.tip_true for tk in ticks], dtype=float).reshape(n, 3)
     tip_est = np.array([tk.tip_est for tk in ticks], dtype=float).reshape(n, 3)
-    q_err = np.abs(np.array([tk.q_est - tk.q_true for tk in ticks], dtype=float).reshape(n, -1))
+    tendons = int(np.size(ticks[0].q_true)) if n else 3
+    q_err = np.abs(np.array([tk.q_est - tk.q_true for tk in ticks], dtype=float).reshape(n, tendons))
     tip_est_err = np.linalg.norm(tip_est - tip_true, axis=1)
     clear = [tk.clearance_true for tk in ticks if tk.clearance_true is not None]
 

@@ -144,7 +144,7 @@ class Simulation:
         self.k = 0
         self.q_true = np.array(robot.q0_all, dtype=float)
         self.sensor_points = sensor_points(sc)
-        P0 = as_covariance(sc.estimator.P0, "P0")
+        P0 = as_covariance(sc.estimator.P0, "P0", size=self.q_true.size)
         if isinstance(sc.estimator.x0, str):
             x0 = np.random.default_rng(init_ss).multivariate_normal(self.q_true, P0)
         else:
@@ -195,7 +195,12 @@ class Simulation:
         given = (("Q", Q), ("R", R), ("iterations", iterations))
         changes = {name: value for name, value in given if value is not None}
         estimator = self._changed("estimator", changes)
-        matrices = {name: as_covariance(getattr(estimator, name), name) for name in changes if name != "iterations"}
+        sizes = {"Q": self.q_true.size, "R": 3 * len(self.sensor_points)}
+        matrices = {
+            name: as_covariance(getattr(estimator, name), name, size=sizes[name])
+            for name in changes
+            if name != "iterations"
+        }
         for name, matrix in matrices.items():
             setattr(self.ekf, name, matrix)
         if "iterations" in changes:

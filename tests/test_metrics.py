@@ -104,6 +104,8 @@ def _tick(
         tip_true=np.array(tip_true, float),
         tip_est=np.array(tip_est, float),
         tip_meas=np.array(tip_true, float) if measured else None,
+        measurements=np.array([tip_true], float) if measured else None,
+        observability_rank=3,
         innovation=np.zeros(3) if measured else None,
         nis=nis if measured else None,
         nees=nees,
