@@ -6,8 +6,8 @@ fixed, reachable target. Its parameters (all drawn uniformly by
 :func:`random_crossings`):
 
 - ``xi`` in [0.3, 1]: the height of the crossing, as the backbone point
-  p(q_target, xi) of the arm resting at the target (q_target from
-  :func:`target_tendons`);
+  p(q_target, N xi) of the arm of N segments resting at the target (q_target
+  from :func:`target_tendons`): a fraction of the whole backbone;
 - ``heading`` in [0, 2 pi): the horizontal direction of travel
   e = (cos heading, sin heading, 0);
 - ``offset`` in [0, 15] mm: the perpendicular distance from that backbone
@@ -30,7 +30,12 @@ barely moves sideways (the lateral reach shrinks like xi^2), so a head-on
 crossing at xi = 0.3 needs a curvature beyond the tendon-length limits.
 :func:`best_static_clearance` measures what the best single pose inside the
 tendon-length box could keep from the whole path; ``feasible_only=True`` draws
-again until it is at least ``margin``.
+again until it is at least ``margin`` (one segment only: the grid of poses grows
+like steps^(3N)).
+
+:func:`run_known_state` runs a crossing's closed loop with the planner given
+the true tendon lengths (no estimator), for any number of segments: what a
+planner can do when the state is known.
 """
 
 from __future__ import annotations
@@ -51,6 +56,8 @@ __all__ = [
     "crossing_scenario",
     "random_crossings",
     "best_static_clearance",
+    "KnownStateOutcome",
+    "run_known_state",
 ]
 
 #: The fixed target of the crossings (the built-in obstacle scenarios' target), m.
@@ -81,21 +88,30 @@ def _vec3(v) -> Vec3:
     return (x, y, z)
 
 
+def _offsets(robot: RobotParams):
+    """The kinematics' ``d`` for ``robot``: a float for one segment, else one per segment."""
+    return robot.ds[0] if robot.n_segments == 1 else robot.ds
+
+
 def target_tendons(target=CROSSING_TARGET, robot: Optional[RobotParams] = None, iterations: int = 30):
-    """Tendon lengths whose tip is at ``target`` (Newton on eq. (5), from q0).
+    """Tendon lengths (3N,) whose tip is at ``target``: Newton on eq. (5) from
+    q0, each step J^-1 err for one segment and the least-norm step J^+ err
+    (pseudo-inverse) for N > 1, so the bend is shared between the segments.
 
     Raises ValueError if the target is not reached to 1e-9 m inside the
     tendon-length limits."""
     robot = robot or RobotParams()
+    d, tip = _offsets(robot), float(robot.n_segments)
     target = np.asarray(target, dtype=float)
-    q = np.array(robot.q0, dtype=float)
+    q = np.array(robot.q0_all, dtype=float)
     for _ in range(iterations):
-        err = kinematics.position(q, 1.0, robot.d) - target
+        err = kinematics.position(q, tip, d) - target
         if float(np.linalg.norm(err)) < 1e-12:
             break
-        q = q - np.linalg.solve(kinematics.jacobian(q, 1.0, robot.d), err)
-    err = float(np.linalg.norm(kinematics.position(q, 1.0, robot.d) - target))
-    if err > 1e-9 or np.any(q < robot.q_min) or np.any(q > robot.q_max):
+        J = kinematics.jacobian(q, tip, d)
+        q = q - (np.linalg.solve(J, err) if robot.n_segments == 1 else np.linalg.pinv(J) @ err)
+    err = float(np.linalg.norm(kinematics.position(q, tip, d) - target))
+    if err > 1e-9 or np.any(q < np.asarray(robot.q_min_all)) or np.any(q > np.asarray(robot.q_max_all)):
         raise ValueError(f"target {target.tolist()} is not reachable inside the tendon limits (residual {err:.3g} m)")
     return q
 
@@ -129,12 +145,13 @@ def crossing_scenario(
     """
     robot = robot or RobotParams()
     q_t = target_tendons(target, robot)
+    d, n_seg = _offsets(robot), robot.n_segments
     e = np.array([math.cos(crossing.heading), math.sin(crossing.heading), 0.0])
     n = np.cross([0.0, 0.0, 1.0], e)
-    p_cross = kinematics.position(q_t, float(crossing.xi), robot.d) + crossing.side * crossing.offset * n
-    xi = np.linspace(0.0, 1.0, 101)
+    p_cross = kinematics.position(q_t, float(crossing.xi) * n_seg, d) + crossing.side * crossing.offset * n
+    xi = np.linspace(0.0, float(n_seg), 100 * n_seg + 1)
     bodies = np.concatenate(
-        [kinematics.position(np.array(robot.q0, dtype=float), xi, robot.d), kinematics.position(q_t, xi, robot.d)]
+        [kinematics.position(np.array(robot.q0_all, dtype=float), xi, d), kinematics.position(q_t, xi, d)]
     )
     D = 0.06
     while True:
@@ -175,8 +192,11 @@ def best_static_clearance(scenario: Scenario, steps: int = 17) -> float:
 
     Negative: no pose clears the path, so the crossing can only be survived,
     if at all, by getting out of the way and back in time. Obstacles with
-    constant velocity only (the crossings' kind)."""
+    constant velocity only (the crossings' kind). One segment only (ValueError
+    otherwise: the grid would have steps^(3N) poses)."""
     robot = scenario.robot
+    if robot.n_segments != 1:
+        raise ValueError(f"best_static_clearance covers one segment; the robot has {robot.n_segments}")
     obs = scenario.obstacles[0]
     a = np.asarray(obs.position, dtype=float)
     b = a + np.asarray(obs.velocity, dtype=float) * scenario.duration
@@ -225,3 +245,68 @@ def random_crossings(
             continue
         out.append(sc)
     return out
+
+
+@dataclass(frozen=True)
+class KnownStateOutcome:
+    """What one known-state run (:func:`run_known_state`) measured on the truth."""
+
+    collision_ticks: int
+    """Ticks with a negative clearance."""
+    min_clearance: float
+    """Smallest clearance between the body and any obstacle, m."""
+    max_tip_deviation: Optional[float]
+    """Largest |tip - target| after the tip first came within 2 mm of the
+    target (``max_tip_deviation_m`` of continuum.metrics), m; None if it never did."""
+    tip_error_final: float
+    """|tip - target| at the last tick, m."""
+
+
+def run_known_state(scenario: Scenario, planner: Optional[str] = None) -> KnownStateOutcome:
+    """The closed loop of ``scenario`` (fixed target, any number of segments)
+    with the planner given the true tendon lengths: q_hat = q, P = 0,
+    converged from the first tick, no tracker and no process noise. Each tick,
+    as in :class:`continuum.simulation.Simulation`: the obstacles advance
+    (their velocity estimates as the simulation's trackers make them), the
+    planner (``planner``, default the scenario's) plans, u is clipped to
+    +-speed_max, the clearance is taken, then q += dt u, clipped to each
+    tendon's length limits. ValueError without a fixed target."""
+    from . import geometry, metrics
+    from .planning import PlanInput, Planner
+    from .world import ObstacleTrack
+
+    robot = scenario.robot
+    d = _offsets(robot)
+    tip = float(robot.n_segments)
+    mode = scenario.planner if planner is None else planner
+    plan = Planner(robot, scenario.field, scenario.safety)
+    tracks = [ObstacleTrack(o, 0.0) for o in scenario.obstacles]
+    if scenario.target is None or scenario.target.position is None:
+        raise ValueError(f"run_known_state needs a fixed target; scenario {scenario.name!r} has none")
+    target = np.asarray(scenario.target.position, dtype=float)
+    q = np.array(robot.q0_all, dtype=float)
+    lo, hi = np.asarray(robot.q_min_all), np.asarray(robot.q_max_all)
+    P = np.zeros((q.size, q.size))
+    steps = int(round(scenario.duration / scenario.dt))
+    tip_err = np.zeros(steps)
+    clear = np.full(steps, np.inf)
+    for k in range(steps):
+        t = k * scenario.dt
+        for tr in tracks:
+            tr.advance(t, scenario.dt)
+        obstacles = [tr.state() for tr in tracks]
+        inp = PlanInput(q.copy(), P, target, np.zeros(3), obstacles, scenario.dt, True)
+        u = np.clip(np.asarray(plan.plan(mode, inp).u, dtype=float), -robot.speed_max, robot.speed_max)
+        tip_err[k] = float(np.linalg.norm(kinematics.position(q, tip, d) - target))
+        if obstacles:
+            centres = np.array([o.position for o in obstacles])
+            radii = np.array([o.radius for o in obstacles])
+            clear[k] = float(np.min(geometry.clearances(q, centres, radii, robot.radius, d)[0]))
+        q = np.clip(q + scenario.dt * u, lo, hi)
+    i_reach = metrics.first_time_within(np.arange(steps), tip_err, metrics.TARGET_REACHED_M)
+    return KnownStateOutcome(
+        collision_ticks=int(np.sum(clear < 0.0)),
+        min_clearance=float(np.min(clear)),
+        max_tip_deviation=None if i_reach is None else float(np.max(tip_err[i_reach:])),
+        tip_error_final=float(tip_err[-1]),
+    )

@@ -1,11 +1,11 @@
 """Control-barrier rows A u >= b of the ``safe`` planner's safety filter.
 
-Every obstacle j is checked at N_BODY_POINTS backbone points and at its own
-continuous closest point: a grid of (N_BODY_POINTS + 1, M) (point, obstacle)
-pairs, so the work, the memory and the number of rows grow linearly with the
-number of obstacles M. Two barrier families are evaluated on the grid, the
-inflated sphere (:func:`sphere_family`) and, for moving obstacles, the
-look-ahead hull (:func:`hull_frame`, :func:`hull_side`,
+Every obstacle j is checked at N_BODY_POINTS backbone points on each of the
+N segments (:func:`body_xi`) and at its own continuous closest point: a grid
+of (N N_BODY_POINTS + 1, M) (point, obstacle) pairs, so the work, the memory
+and the number of rows grow linearly with the number of obstacles M. Two
+barrier families are evaluated on the grid, the inflated sphere
+(:func:`sphere_family`) and, for moving obstacles, the look-ahead hull (:func:`hull_frame`, :func:`hull_side`,
 :func:`hull_cross_section`, :func:`hull_family`); :func:`assemble_rows` turns
 the pairs under the activation distance into rows. The derivation and the
 measurements behind each choice are in docs/safe-planner.md.
@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import kinematics
 from ..params import RobotParams, SafetyParams
+from .arm import offsets
 from .records import ObstacleState, obstacle_arrays
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "STATIC_SPEED",
     "BarrierFamily",
     "HullFrame",
+    "body_xi",
     "body_grid",
     "sphere_family",
     "hull_frame",
@@ -38,9 +40,10 @@ __all__ = [
     "barrier_rows",
 ]
 
-#: Body points constrained by the safety filter, besides each obstacle's
-#: continuous closest point: 20 backbone points from xi = 0.05 to the tip (5 mm
-#: apart on a 100 mm segment; closer than the 5 mm obstacle radius).
+#: Body points per segment constrained by the safety filter, besides each
+#: obstacle's continuous closest point: 20 backbone points from xi = 0.05 to the
+#: segment's end (5 mm apart on a 100 mm segment; closer than the 5 mm obstacle
+#: radius).
 N_BODY_POINTS = 20
 #: Below this estimated speed an obstacle counts as static (no look-ahead), m/s.
 STATIC_SPEED = 1e-6
@@ -49,11 +52,20 @@ _BODY_XI = np.linspace(0.05, 1.0, N_BODY_POINTS)
 _BODY_XI.flags.writeable = False
 
 
+def body_xi(n: int) -> np.ndarray:
+    """The constrained backbone points of n segments, (n N_BODY_POINTS,): the
+    same density on every segment, k + (0.05 .. 1) for segment k (each
+    junction once, as the end of the segment below it)."""
+    if n == 1:
+        return _BODY_XI
+    return np.concatenate([k + _BODY_XI for k in range(int(n))])
+
+
 @dataclass(frozen=True)
 class BarrierFamily:
     """One barrier (the sphere or the hull) on the (point, obstacle) grid,
     before the uncertainty margin; arrays are (K, M) or (K, M, 3) with
-    K = N_BODY_POINTS + 1."""
+    K = N N_BODY_POINTS + 1."""
 
     g: np.ndarray
     """dh/dp, the gradient of the barrier value in the point's position."""
@@ -81,13 +93,14 @@ class HullFrame:
 
 
 def body_grid(per_point: np.ndarray, m: int) -> np.ndarray:
-    """Per-point values (N_BODY_POINTS + M, ...) -- the backbone points, then
-    each obstacle's closest point -- laid out on the (point, obstacle) grid
-    (N_BODY_POINTS + 1, M, ...): every backbone point against every obstacle,
-    then obstacle j's own closest point against obstacle j."""
-    body = per_point[:N_BODY_POINTS]
-    own = per_point[N_BODY_POINTS:]
-    body = np.broadcast_to(body[:, None], (N_BODY_POINTS, m) + body.shape[1:])
+    """Per-point values (K_b + M, ...) -- the K_b backbone points, then each
+    obstacle's closest point -- laid out on the (point, obstacle) grid
+    (K_b + 1, M, ...): every backbone point against every obstacle, then
+    obstacle j's own closest point against obstacle j."""
+    k_b = per_point.shape[0] - m
+    body = per_point[:k_b]
+    own = per_point[k_b:]
+    body = np.broadcast_to(body[:, None], (k_b, m) + body.shape[1:])
     return np.concatenate([body, own[None]], axis=0)
 
 
@@ -208,8 +221,8 @@ def assemble_rows(families: Sequence[BarrierFamily], J, JPJ, vel, safety: Safety
     from the EKF covariance and h = h_geo - k sigma (k = safety.uncertainty_k:
     more room where the estimate is unsure); the pair is a row where
     h < safety.activation: (J^T g_u)^T u >= g^T v - alpha h, i.e.
-    dh/dt >= -alpha h with v the obstacle's velocity. J, JPJ (K, M, 3, 3),
-    vel (M, 3). Returns (A (m, 3), b (m,))."""
+    dh/dt >= -alpha h with v the obstacle's velocity. J (K, M, 3, 3N), JPJ
+    (K, M, 3, 3), vel (M, 3). Returns (A (m, 3N), b (m,))."""
     k_sig, alpha, act = float(safety.uncertainty_k), float(safety.alpha), float(safety.activation)
     A_out, b_out = [], []
     for f in families:
@@ -233,7 +246,8 @@ def barrier_rows(
     """Control-barrier constraints A u >= b of the safety filter, for the
     (point, obstacle) pairs whose barrier value h is under ``safety.activation``.
 
-    Points: the N_BODY_POINTS backbone points (xi = 0.05 .. 1) against every
+    Points: the N_BODY_POINTS backbone points of each segment
+    (:func:`body_xi`, xi = k + 0.05 .. k + 1 on segment k) against every
     obstacle and obstacle j's continuous closest point ``closest_xi[j]`` (from
     geometry.closest_points) against obstacle j, all on the estimate q_hat.
     For a point p(xi) with Jacobian J (eq. 6) and an obstacle (centre c,
@@ -254,13 +268,15 @@ def barrier_rows(
     returned. Pinned by tests/test_planning.py (the look-ahead, one-side and
     lateral-credit tests).
 
-    Returns (A (m, 3), b (m,), h_min = the smallest sphere h without the
+    q_hat (3N,), P (3N, 3N) for the N segments of ``robot``. Returns
+    (A (m, 3N), b (m,), h_min = the smallest sphere h without the
     uncertainty margin).
     """
     centres, vel, radii = obstacle_arrays(obstacles)
     m = centres.shape[0]
-    xi = np.concatenate([_BODY_XI, np.asarray(closest_xi, dtype=float)])
-    pts = kinematics.position(q_hat, xi, robot.d)  # (N_BODY_POINTS + M, 3)
+    d = offsets(robot)
+    xi = np.concatenate([body_xi(robot.n_segments), np.asarray(closest_xi, dtype=float)])
+    pts = kinematics.position(q_hat, xi, d)  # (N N_BODY_POINTS + M, 3)
     R = robot.radius + radii + safety.margin  # (M,)
 
     # geometry first (positions only): sphere and hull values without the uncertainty margin
@@ -274,9 +290,9 @@ def barrier_rows(
     # the uncertainty margin only lowers h: no row can be active without this
     act = float(safety.activation)
     if not any(np.any(f.valid & (f.h < act + unc_bound)) for f in families):
-        return np.zeros((0, 3)), np.zeros(0), h_min
+        return np.zeros((0, np.shape(q_hat)[-1])), np.zeros(0), h_min
 
-    J = kinematics.jacobian(q_hat, xi, robot.d)  # (N_BODY_POINTS + M, 3, 3)
+    J = kinematics.jacobian(q_hat, xi, d)  # (N N_BODY_POINTS + M, 3, 3N)
     JPJ = J @ P @ np.swapaxes(J, -1, -2)
     A, b = assemble_rows(families, body_grid(J, m), body_grid(JPJ, m), vel, safety)
     return A, b, h_min

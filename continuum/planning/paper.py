@@ -8,11 +8,21 @@ import numpy as np
 
 from .. import kinematics
 from ..params import FieldParams, RobotParams, SafetyParams
+from .arm import check_psp, offsets, tip_xi
 from .field import attractive_velocity, repulsive_velocity
 from .records import ObstacleState, PlanInput, PlanResult
 from .registry import register
 
-__all__ = ["plan_paper"]
+__all__ = ["plan_paper", "jacobian_inverse_times"]
+
+
+def jacobian_inverse_times(J, v):
+    """Eq. (29)'s J^-1 v: the plain inverse for a square J (3, 3) (one
+    segment), the Moore-Penrose pseudo-inverse J^+ v for J (3, 3N), N > 1
+    (the least-norm tendon speeds that give the point velocity v)."""
+    if J.shape[-1] == 3:
+        return np.linalg.solve(J, v)
+    return np.linalg.pinv(J) @ v
 
 
 def plan_paper(
@@ -23,13 +33,19 @@ def plan_paper(
     v_att from eq. (26) at the estimated tip toward ``target`` (zero when
     there is no target); v_rep from eq. (27) with rho the distance from the
     *centre* of the closest obstacle to the closest PSP; J_e and J_a the
-    Jacobians (eq. 6) at the tip and at that PSP, inverted plainly.
+    Jacobians (eq. 6) at the tip and at that PSP, inverted plainly for one
+    segment and by pseudo-inverses for N > 1 (:func:`jacobian_inverse_times`).
+    q_hat is (3N,) for the N segments of ``robot``; ValueError for a psp
+    outside [0, N].
     """
-    psp = np.asarray(fieldp.psp, dtype=float)
-    pts = kinematics.position(q_hat, psp, robot.d)
-    p_tip = kinematics.position(q_hat, 1.0, robot.d)
+    d = offsets(robot)
+    n = robot.n_segments
+    psp = check_psp(fieldp.psp, n)
+    tip = tip_xi(n)
+    pts = kinematics.position(q_hat, psp, d)
+    p_tip = kinematics.position(q_hat, tip, d)
     v_att = np.zeros(3) if target is None else attractive_velocity(p_tip, target, fieldp.c)
-    u = np.linalg.solve(kinematics.jacobian(q_hat, 1.0, robot.d), v_att)
+    u = jacobian_inverse_times(kinematics.jacobian(q_hat, tip, d), v_att)
     v_rep = np.zeros(3)
     active = None
     rho_min = None
@@ -42,7 +58,7 @@ def plan_paper(
         if 0.0 < rho_min < fieldp.rho0:
             direction = (pts[i] - centres[j]) / rho_min
             v_rep = repulsive_velocity(rho_min, direction, fieldp.eta, fieldp.rho0)
-            u = u + np.linalg.solve(kinematics.jacobian(q_hat, psp[i], robot.d), v_rep)
+            u = u + jacobian_inverse_times(kinematics.jacobian(q_hat, psp[i], d), v_rep)
     return PlanResult(
         u=u,
         v_att=v_att,

@@ -19,7 +19,8 @@ __all__ = [
 ]
 
 #: Tikhonov weight on ||u - u_nom||^2 in the filter's objective, relative to
-#: ||J_tip (u - u_nom)||^2 (J_tip's singular values are about 0.6 .. 3).
+#: ||J_tip (u - u_nom)||^2 (J_tip's singular values are about 0.6 .. 3 for one
+#: 100 mm segment).
 QP_REGULARISER = 1e-3
 #: Weight of the slack's square in the filter's objective (the slack is in
 #: units of the speed limit, the tip term in (speed limit)^2): large enough that
@@ -39,13 +40,14 @@ def speed_limited(u, speed_max):
 
 
 def speed_bounds(q_hat, robot: RobotParams, dt):
-    """Per-tendon bounds (lo, hi) on u, m/s: the speed limit and the length
-    limits one tick ahead, (q_min - q_hat)/dt <= u <= (q_max - q_hat)/dt,
-    clipped to +-speed_max; lo is clamped so it never exceeds hi."""
+    """Per-tendon bounds (lo, hi) on u (3N,), m/s: the speed limit and each
+    tendon's length limits one tick ahead, (q_min_i - q_hat_i)/dt <= u_i <=
+    (q_max_i - q_hat_i)/dt (``robot.q_min_all``, ``q_max_all``), clipped to
+    +-speed_max; lo is clamped so it never exceeds hi."""
     q_hat = np.asarray(q_hat, dtype=float)
     v = float(robot.speed_max)
-    lo = np.clip((robot.q_min - q_hat) / dt, -v, v)
-    hi = np.clip((robot.q_max - q_hat) / dt, -v, v)
+    lo = np.clip((np.asarray(robot.q_min_all) - q_hat) / dt, -v, v)
+    hi = np.clip((np.asarray(robot.q_max_all) - q_hat) / dt, -v, v)
     return np.minimum(lo, hi), hi
 
 
@@ -73,39 +75,44 @@ def solve_safety_qp(J_tip, u_nom, A, b, lo, hi, speed_max):
     """The safety filter: min ||J_tip (u - u_nom)||^2 + eps ||u - u_nom||^2 + w s^2
     subject to A u + s >= b, s >= 0, lo <= u <= hi (quadprog, Goldfarb-Idnani).
 
-    One slack s, shared by the barrier rows and heavily penalised (w =
-    QP_SLACK_WEIGHT), keeps the program feasible when the barriers cannot all
-    be met within the bounds (an obstacle low on the body, where the arm cannot
-    move sideways): it then returns the bounded command that violates them
-    least. The variables are scaled by the speed limit (u = speed_max x) so the
-    program is well conditioned. Returns (u (3,), slack in m/s).
+    u has n = 3N components (J_tip (3, n), A (m, n)). One slack s, shared by
+    the barrier rows and heavily penalised (w = QP_SLACK_WEIGHT), keeps the
+    program feasible when the barriers cannot all be met within the bounds (an
+    obstacle low on the body, where the arm cannot move sideways): it then
+    returns the bounded command that violates them least. eps = QP_REGULARISER
+    times trace(J_tip^T J_tip)/3 (the mean squared singular value of the tip
+    task); for N > 1 it is also the only cost of motion in the tip task's null
+    space, so there the command stays as close as the rows allow to the
+    nominal's. The variables are scaled by the speed limit (u = speed_max x)
+    so the program is well conditioned. Returns (u (n,), slack in m/s).
     Raises ValueError (from quadprog) if it fails. Pinned against SciPy's
     trust-constr by tests/test_planning.py::test_qp_solution_satisfies_its_constraints_and_bounds.
     """
     import quadprog  # local import: only the filter needs it
 
     vmax = float(speed_max)
+    nu = J_tip.shape[-1]
     H = J_tip.T @ J_tip
-    H = H + QP_REGULARISER * (np.trace(H) / 3.0) * np.eye(3)
-    G = np.zeros((4, 4))
-    G[:3, :3] = H
-    G[3, 3] = QP_SLACK_WEIGHT
-    a = np.zeros(4)
-    a[:3] = H @ (u_nom / vmax)
+    H = H + QP_REGULARISER * (np.trace(H) / 3.0) * np.eye(nu)
+    G = np.zeros((nu + 1, nu + 1))
+    G[:nu, :nu] = H
+    G[nu, nu] = QP_SLACK_WEIGHT
+    a = np.zeros(nu + 1)
+    a[:nu] = H @ (u_nom / vmax)
     m = A.shape[0]
-    C = np.zeros((4, m + 7))
-    bb = np.zeros(m + 7)
-    C[:3, :m] = A.T
-    C[3, :m] = 1.0
+    C = np.zeros((nu + 1, m + 1 + 2 * nu))
+    bb = np.zeros(m + 1 + 2 * nu)
+    C[:nu, :m] = A.T
+    C[nu, :m] = 1.0
     bb[:m] = b / vmax
-    C[3, m] = 1.0  # s >= 0
-    C[:3, m + 1 : m + 4] = np.eye(3)
-    bb[m + 1 : m + 4] = lo / vmax
-    C[:3, m + 4 : m + 7] = -np.eye(3)
-    bb[m + 4 : m + 7] = -hi / vmax
+    C[nu, m] = 1.0  # s >= 0
+    C[:nu, m + 1 : m + 1 + nu] = np.eye(nu)
+    bb[m + 1 : m + 1 + nu] = lo / vmax
+    C[:nu, m + 1 + nu :] = -np.eye(nu)
+    bb[m + 1 + nu :] = -hi / vmax
     x = quadprog.solve_qp(G, a, C, bb, 0)[0]
-    u = np.clip(x[:3] * vmax, lo, hi)  # remove round-off outside the box
-    return u, max(float(x[3]), 0.0) * vmax
+    u = np.clip(x[:nu] * vmax, lo, hi)  # remove round-off outside the box
+    return u, max(float(x[nu]), 0.0) * vmax
 
 
 def fallback_command(A, b, lo, hi, u_nom):
@@ -118,5 +125,6 @@ def fallback_command(A, b, lo, hi, u_nom):
     a = A[i]
     norm = float(np.max(np.abs(a)))
     if not np.isfinite(norm) or norm == 0.0:
-        return np.zeros(3) if (np.all(lo <= 0) and np.all(hi >= 0)) else np.clip(np.zeros(3), lo, hi)
+        zero = np.zeros(len(lo))
+        return zero if (np.all(lo <= 0) and np.all(hi >= 0)) else np.clip(zero, lo, hi)
     return scale_into_box(a / norm * float(np.max(np.abs(np.concatenate([lo, hi])))), lo, hi)

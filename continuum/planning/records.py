@@ -28,9 +28,9 @@ class PlanInput:
     what the trackers report, never the truth."""
 
     q_hat: np.ndarray
-    """Estimated tendon lengths, (3,), m."""
+    """Estimated tendon lengths, (3N,) for N segments (base segment first), m."""
     P: np.ndarray
-    """Covariance of the estimate, (3, 3), m^2."""
+    """Covariance of the estimate, (3N, 3N), m^2."""
     target: Optional[np.ndarray]
     """Where the tip is sent, (3,), m (None: no attraction)."""
     target_velocity: Optional[np.ndarray]
@@ -48,7 +48,7 @@ class PlanResult:
     """One tick's plan."""
 
     u: np.ndarray
-    """Commanded tendon speeds, (3,), m/s."""
+    """Commanded tendon speeds, (3N,), m/s."""
     v_att: np.ndarray
     """Attractive tip velocity, eq. (26), (3,), m/s."""
     v_rep: np.ndarray
@@ -58,7 +58,7 @@ class PlanResult:
     active_psp: Optional[int] = None
     """Index into ``FieldParams.psp`` of the PSP closest to an obstacle."""
     active_xi: Optional[float] = None
-    """Backbone parameter where the repulsion acts (a PSP in ``paper``, the
+    """Backbone parameter (in [0, N]) where the repulsion acts (a PSP in ``paper``, the
     continuous closest point in ``safe``)."""
     clearance_est: Optional[float] = None
     """Clearance the planner believes in (its own distance measure), m."""

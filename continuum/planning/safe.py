@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import geometry, kinematics
 from ..params import FieldParams, RobotParams, SafetyParams
+from .arm import check_psp, offsets, tip_xi
 from .barriers import barrier_rows
 from .nominal import dls_lambda, nominal_command
 from .qp import fallback_command, in_box, solve_safety_qp, speed_bounds, speed_limited
@@ -24,15 +25,32 @@ from .registry import register
 
 __all__ = ["plan_safe", "Proximity", "proximity"]
 
-#: Backbone samples of the cheap screen (plus the tip): any backbone point is
-#: within arc length L/8 of one of them.
+#: Backbone samples of the cheap screen on each segment (plus the tip): any
+#: backbone point is within arc length ell/8 of one of them (ell the length of
+#: its segment).
 _SCREEN_XI = (0.0, 0.25, 0.5, 0.75)
 
 
+def screen_xi(n: int):
+    """The screen's samples on n segments, k + _SCREEN_XI for segment k, then the tip n."""
+    return tuple(k + x for k in range(int(n)) for x in _SCREEN_XI) + (float(n),)
+
+
 def _points(q, xis, d):
-    """Backbone points at a few xi, (n, 3) (scalar fast path: for 1-5 points
-    a Python loop of kinematics.position is cheaper than the array path)."""
-    return np.array([kinematics.position(q, float(x), d) for x in xis]).reshape(-1, 3)
+    """Backbone points at a few xi, (n, 3) (one segment: for 1-5 points a
+    Python loop of kinematics.position's scalar fast path is cheaper than the
+    array path; several segments: the array path)."""
+    if np.shape(q)[-1] == 3:
+        return np.array([kinematics.position(q, float(x), d) for x in xis]).reshape(-1, 3)
+    return kinematics.position(q, np.asarray(xis, dtype=float).reshape(-1), d).reshape(-1, 3)
+
+
+def _longest_gap(q_hat) -> float:
+    """ell/8 of the longest segment (mean tendon length ell): the farthest any
+    backbone point is from the screen's samples, m."""
+    if q_hat.shape[-1] == 3:
+        return float(np.sum(q_hat)) / 24.0
+    return float(np.max(np.sum(q_hat.reshape(-1, 3), axis=1))) / 24.0
 
 
 @dataclass(frozen=True)
@@ -68,16 +86,20 @@ def proximity(
     """A cheap screen, then the continuous closest points only when needed.
 
     An obstacle farther than the field's rho0 and the filter's reach
-    (activation + margin + uncertainty + |v| lookahead) from 5 backbone
-    samples (every backbone point is within L/8 = sum(q)/24 of one) cannot
-    produce a repulsion or a barrier row: the closest-point search is skipped
-    and the clearance is the screen's (an over-estimate by at most L/8)."""
+    (activation + margin + uncertainty + |v| lookahead) from the 4N + 1
+    backbone samples of :func:`screen_xi` (every backbone point is within
+    ell/8 = sum(q_k)/24 of one, :func:`_longest_gap`) cannot produce a
+    repulsion or a barrier row: the closest-point search is skipped and the
+    clearance is the screen's (an over-estimate by at most that ell/8). The
+    uncertainty of the reach is bounded with the tip's sensitivity J_tip P
+    J_tip^T (every segment's tendons move the tip)."""
     unc = 0.0
     if not obstacles:
         return Proximity(None, None, None, None, False, unc)
-    d = robot.d
+    d = offsets(robot)
+    n = robot.n_segments
     centres, vel, radii = obstacle_arrays(obstacles)
-    screen = np.vstack([_points(q_hat, _SCREEN_XI, d), p_tip[None, :]])
+    screen = np.vstack([_points(q_hat, screen_xi(n)[:-1], d), p_tip[None, :]])
     gap = np.linalg.norm(screen[:, None, :] - centres[None, :, :], axis=-1) - robot.radius - radii[None, :]
     speeds = np.sqrt(np.einsum("mi,mi->m", vel, vel))
     # the filter's rows can be active only this close (sphere: activation + margin + the
@@ -86,19 +108,19 @@ def proximity(
     barrier_reach = safety.activation + safety.margin + unc + speeds * safety.lookahead
     psp_gap = np.linalg.norm(psp_points[:, None, :] - centres[None, :, :], axis=-1) - robot.radius - radii[None, :]
     active_psp = int(np.unravel_index(np.argmin(psp_gap), psp_gap.shape)[0])
-    if np.any(np.min(gap, axis=0) - float(np.sum(q_hat)) / 24.0 < np.maximum(barrier_reach, fieldp.rho0)):
+    if np.any(np.min(gap, axis=0) - _longest_gap(q_hat) < np.maximum(barrier_reach, fieldp.rho0)):
         closest = geometry.closest_points(q_hat, centres, d)
         xi_c, _, dist_c = closest
         surf = dist_c - robot.radius - radii
         j = int(np.argmin(surf))
         return Proximity(closest, active_psp, float(xi_c[j]), float(surf[j]), bool(np.any(surf < barrier_reach)), unc)
     i_s, j_s = np.unravel_index(np.argmin(gap), gap.shape)
-    return Proximity(None, active_psp, (_SCREEN_XI + (1.0,))[int(i_s)], float(gap[i_s, j_s]), False, unc)
+    return Proximity(None, active_psp, screen_xi(n)[int(i_s)], float(gap[i_s, j_s]), False, unc)
 
 
 def _filtered(J_tip, u_nom, lo, hi, q_hat, P, obstacles, robot, safety, near: Proximity, common, extras) -> PlanResult:
     """The safety filter's command (items 4-6 of :func:`plan_safe`)."""
-    A = np.zeros((0, 3))
+    A = np.zeros((0, len(u_nom)))
     b = np.zeros(0)
     closest_xi = None if near.closest is None else near.closest[0]  # not None when in_reach
     if near.in_reach:
@@ -171,21 +193,27 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     Pinned by tests/test_planning.py (gate, nominal, filter, fallback, and the
     closed-loop obstacle scenarios and random crossings).
     """
-    psp = fieldp.psp
+    n = robot.n_segments
+    psp = check_psp(fieldp.psp, n)
     q_hat = np.asarray(q_hat, dtype=float)
     P = np.asarray(P, dtype=float)
     zero = np.zeros(3)
-    if not (q_hat.shape == (3,) and np.all(np.isfinite(q_hat)) and P.shape == (3, 3) and np.all(np.isfinite(P))):
+    u_zero = np.zeros(3 * n)
+    if not (
+        q_hat.shape == (3 * n,) and np.all(np.isfinite(q_hat)) and P.shape == (3 * n, 3 * n) and np.all(np.isfinite(P))
+    ):
         return PlanResult(
-            u=zero, v_att=zero, v_rep=zero, psp_points=np.zeros((len(psp), 3)), status="hold: estimate not finite"
+            u=u_zero, v_att=zero, v_rep=zero, psp_points=np.zeros((len(psp), 3)), status="hold: estimate not finite"
         )
-    d = robot.d
+    d = offsets(robot)
     psp_points = _points(q_hat, psp, d)
     if not converged:
-        return PlanResult(u=zero, v_att=zero, v_rep=zero, psp_points=psp_points, status="hold: estimate not converged")
+        return PlanResult(
+            u=u_zero, v_att=zero, v_rep=zero, psp_points=psp_points, status="hold: estimate not converged"
+        )
 
-    p_tip = kinematics.position(q_hat, 1.0, d)
-    J_tip = kinematics.jacobian(q_hat, 1.0, d)
+    p_tip = kinematics.position(q_hat, tip_xi(n), d)
+    J_tip = kinematics.jacobian(q_hat, tip_xi(n), d)
     lam = dls_lambda(J_tip, safety.damping)
     near = proximity(q_hat, P, obstacles, psp_points, p_tip, J_tip, robot, fieldp, safety)
     u_nom, v_att, v_rep, _ = nominal_command(
