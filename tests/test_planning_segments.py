@@ -181,9 +181,14 @@ def test_safe_on_two_segments_keeps_every_row_and_bound():
     assert np.all(A @ plan.u >= b - plan.extras["slack"] - 1e-9)
 
 
-def test_safe_holds_a_wrong_sized_estimate_without_nan():
+def test_safe_holds_a_wrong_sized_or_non_finite_estimate_without_nan():
     plan = planning.plan_safe(np.full(3, 0.1), np.zeros((3, 3)), TARGET, None, [], TWO, FIELD2, SAFETY, DT, True)
-    assert plan.status == "hold: estimate not finite" and plan.u.shape == (6,) and not plan.u.any()
+    assert plan.status == "hold: estimate not finite or not of the arm's 6 tendons (q_hat (3,), P (3, 3))"
+    assert plan.u.shape == (6,) and not plan.u.any()
+    bad = Q2.copy()
+    bad[4] = np.nan
+    plan = planning.plan_safe(bad, np.zeros((6, 6)), TARGET, None, [], TWO, FIELD2, SAFETY, DT, True)
+    assert plan.status == "hold: estimate not finite" and np.all(np.isfinite(plan.u))
 
 
 # --------------------------------------------------------------------------

@@ -170,7 +170,8 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     1. Convergence gate (section IV.C: a repulsion computed from a wrong
        estimate "does not correspond to a real avoid-the-obstacle behavior"):
        while ``converged`` is False u = 0, status ``hold: estimate not
-       converged``; a non-finite estimate also holds.
+       converged``; a non-finite estimate, or one whose size is not the
+       arm's 3N tendons, also holds.
     2. Nominal command (:func:`~continuum.planning.nominal.nominal_command`):
        eq. (26) plus the target velocity, eq. (27) at each obstacle's
        continuous closest point with surface distances, through damped least
@@ -199,9 +200,10 @@ def plan_safe(q_hat, P, target, target_velocity, obstacles, robot, fieldp, safet
     P = np.asarray(P, dtype=float)
     zero = np.zeros(3)
     u_zero = np.zeros(3 * n)
-    if not (
-        q_hat.shape == (3 * n,) and np.all(np.isfinite(q_hat)) and P.shape == (3 * n, 3 * n) and np.all(np.isfinite(P))
-    ):
+    if q_hat.shape != (3 * n,) or P.shape != (3 * n, 3 * n):
+        status = f"hold: estimate not finite or not of the arm's {3 * n} tendons (q_hat {q_hat.shape}, P {P.shape})"
+        return PlanResult(u=u_zero, v_att=zero, v_rep=zero, psp_points=np.zeros((len(psp), 3)), status=status)
+    if not (np.all(np.isfinite(q_hat)) and np.all(np.isfinite(P))):
         return PlanResult(
             u=u_zero, v_att=zero, v_rep=zero, psp_points=np.zeros((len(psp), 3)), status="hold: estimate not finite"
         )
