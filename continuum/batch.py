@@ -6,11 +6,15 @@ each, the metrics :func:`continuum.metrics.summarize` gives for
 ``Simulation(scenario)`` run for the scenario's duration. Everything else may
 differ between the runs (seed, duration, gains, covariances, sensor noise,
 dropout, limits, targets, obstacle paths); a run shorter than the batch's
-longest stops counting at its own last tick (the batch keeps stepping it, so
-batch runs of similar lengths together).
+longest stops at its own last tick, and finished runs are dropped from the
+arrays as they accumulate.
 
-Each run follows :class:`continuum.simulation.Simulation` tick by tick, with a
-batch axis B in front of every array:
+Layout: the run axis is the *last* axis of every array (a vector of B runs is
+(3, B), a matrix (3, 3, B)), so each component is one contiguous (B,) array
+and the 3x3 algebra is written in closed form on components (adjugate
+inverses, einsum products) instead of stacks of tiny matrices.
+
+Each run follows :class:`continuum.simulation.Simulation` tick by tick:
 
 - the random streams are the simulation's: ``SeedSequence(seed).spawn(4)``
   gives the initial estimate's, the tracker's, the dropout's and the process
@@ -18,24 +22,28 @@ batch axis B in front of every array:
   ticks with a measurement, the dropout only when its probability is > 0,
   the process noise only when its std is > 0), in blocks ahead of need;
 - the EKF is :class:`continuum.estimation.TendonEKF` written for a batch axis:
-  the same predict, the same (iterated) update as filterpy computes it, the
-  same rejection of a non-finite update and the same windowed NIS;
+  the same predict, the same (iterated) update as filterpy computes it
+  (K = P H^T S^-1, Joseph form), the same rejection of a non-finite update
+  and the same windowed NIS;
 - the convergence gate, the planners ``none`` and ``paper`` and the motors are
   vectorised; ``safe`` runs its vectorised nominal command for the runs with
   nothing in reach and calls :func:`continuum.planning.plan_safe` for the others;
 - the metrics are accumulated online (no per-tick history):
   :class:`BatchMetrics`.
+
+The kinematics here (eq. 1, 5, 6 in the smooth coordinates (a, b, s) of
+:mod:`continuum.kinematics`) are this module's own batched copies, so the
+engine does not depend on that module's private helpers.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Dict, List, Sequence
+from typing import List, Sequence
 
 import numpy as np
 
-from . import kinematics
 from .estimation import MIN_UPDATES as _MIN_UPDATES
 from .estimation import NIS_GATE as _NIS_GATE
 from .estimation import as_covariance
@@ -66,10 +74,14 @@ IEKF_TOL = 1e-5
 RANDOM_BLOCK = 128
 #: Backbone samples of the truth clearance (geometry.DEFAULT_SAMPLES).
 CLEARANCE_SAMPLES = 33
+#: Below this theta^2 the f's of the position and the Jacobian use their
+#: Taylor series (as continuum.kinematics does).
+SERIES_T = 0.05
+#: Finished runs are dropped from the arrays once they are this share of the rows.
+COMPACT_SHARE = 0.125
 
 _SQRT3 = math.sqrt(3.0)
-_EYE3 = np.eye(3)
-_SAFE_SCREEN_XI = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+_SAFE_SCREEN_XI = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def shape_key(scenario: Scenario):
@@ -84,88 +96,105 @@ def steps_of(scenario: Scenario) -> int:
 
 
 # --------------------------------------------------------------------------
-# kinematics with a batch axis (eq. 1, 5, 6 in the smooth coordinates of
-# continuum.kinematics); d is per run, (B,)
+# kinematics with the run axis last: q (3, B); sd = sqrt(3) d, td = 3 d (B,)
 
 
-def _bend(q, xi, d):
-    """(a, b, s) of continuum.kinematics at xi: xi a float (-> (B,)), (B,) per
-    run, or (N,) / (B, N) along the body (-> (B, N))."""
-    l1, l2, l3 = q[:, 0], q[:, 1], q[:, 2]
-    a1 = (l2 - l3) / (_SQRT3 * d)
-    b1 = (l2 + l3 - 2.0 * l1) / (3.0 * d)
-    s1 = (l1 + l2 + l3) / 3.0
-    if np.ndim(xi) == 2 or (np.ndim(xi) == 1 and np.shape(xi)[0] != q.shape[0]):
-        return a1[:, None] * xi, b1[:, None] * xi, s1[:, None] * xi
-    return a1 * xi, b1 * xi, s1 * xi
+def _series(t):
+    """Taylor series in t = theta^2 of f1, f2, f1', f2' (continuum.kinematics)."""
+    f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
+    f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
+    g1 = -1.0 / 24.0 + t * (2.0 / 720.0 + t * (-3.0 / 40320.0 + t * (4.0 / 3628800.0 - t * 5.0 / 479001600.0)))
+    g2 = -1.0 / 6.0 + t * (2.0 / 120.0 + t * (-3.0 / 5040.0 + t * (4.0 / 362880.0 - t * 5.0 / 39916800.0)))
+    return f1, f2, g1, g2
 
 
-def _along(q, xi, d):
-    """(a, b, s) at xi (N,) or (B, N) along the body, (B, N) each."""
-    l1, l2, l3 = q[:, 0], q[:, 1], q[:, 2]
-    a1 = (l2 - l3) / (_SQRT3 * d)
-    b1 = (l2 + l3 - 2.0 * l1) / (3.0 * d)
-    s1 = (l1 + l2 + l3) / 3.0
-    return a1[:, None] * xi, b1[:, None] * xi, s1[:, None] * xi
+def _closed(t):
+    """f1 = (1 - cos th)/t, f2 = sin th / th, f1' = (th sin th - 2 (1 - cos th)) / (2 t^2),
+    f2' = (th cos th - sin th) / (2 t th), th = sqrt(t) > 0."""
+    r = np.sqrt(t)
+    c, sn = np.cos(r), np.sin(r)
+    one_c = 1.0 - c
+    f2 = sn / r
+    return one_c / t, f2, (r * sn - 2.0 * one_c) / (2.0 * t * t), (c - f2) / (2.0 * t)
 
 
-def _position_abs(a, b, s):
-    """p = (a s f1, b s f1, s f2) of continuum.kinematics with f1 = (1 - cos r)/r^2
-    = sinc(r/2)^2 / 2 and f2 = sin(r)/r = sinc(r), r = sqrt(a^2 + b^2): no
-    cancellation, so no series branch is needed."""
-    r = np.sqrt(a * a + b * b)
-    r = np.where(r == 0.0, 1e-20, r)  # sinc(1e-20) is exactly 1
-    half = 0.5 * r
-    sinc_half = np.sin(half) / half
-    f1 = 0.5 * sinc_half * sinc_half
+def _fs(t):
+    """f1, f2, f1', f2' of theta^2 = t: the series below SERIES_T, else the closed forms."""
+    small = t < SERIES_T
+    if small.all():
+        return _series(t)
+    if not small.any():
+        return _closed(t)
+    ser = _series(np.where(small, t, 0.0))
+    clo = _closed(np.where(small, 1.0, t))
+    return tuple(np.where(small, a, b) for a, b in zip(ser, clo, strict=True))
+
+
+def _abs(q, sd, td, xi=None):
+    """The smooth coordinates (a, b, s) at xi (None: the tip; a float, (B,) or (N, B))."""
+    l1, l2, l3 = q[0], q[1], q[2]
+    a = (l2 - l3) / sd
+    b = (l2 + l3 - 2.0 * l1) / td
+    s = (l1 + l2 + l3) / 3.0
+    if xi is None:
+        return a, b, s
+    return a * xi, b * xi, s * xi
+
+
+def point(q, sd, td, xi=None):
+    """p(q, xi) (eq. 1/5) for each run, (3, ...) (xi as for :func:`_abs`)."""
+    a, b, s = _abs(q, sd, td, xi)
+    f1, f2 = _fs_position(a * a + b * b)
     sf1 = s * f1
-    return np.stack([a * sf1, b * sf1, s * (np.sin(r) / r)], axis=-1)
+    return np.stack([a * sf1, b * sf1, s * f2])
 
 
-def position_b(q, xi, d):
-    """p(q_b, xi_b) for each run: xi a float or (B,), result (B, 3)."""
-    return _position_abs(*_bend(q, xi, d))
+def _fs_position(t):
+    """f1, f2 only (positions need no derivatives)."""
+    small = t < SERIES_T
+    if small.all():
+        f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
+        f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
+        return f1, f2
+    if not small.any():
+        r = np.sqrt(t)
+        return (1.0 - np.cos(r)) / t, np.sin(r) / r
+    f1, f2, _, _ = _fs(t)
+    return f1, f2
 
 
-def positions_along(q, xi, d):
-    """Backbone points at xi (N,) or (B, N) for each run, (B, N, 3)."""
-    return _position_abs(*_along(q, xi, d))
+def point_and_jacobian(q, sd, td, xi=None):
+    """p(q, xi) (3, B) and eq. (6) J = dp/dq (3, 3, B) for each run; xi None
+    (the tip) or (B,). J = D(a, b, s) xi M with D = dp/d(a, b, s) and M the
+    constant d(a, b, s)/dq of continuum.kinematics.jacobian."""
+    a, b, s = _abs(q, sd, td, xi)
+    f1, f2, g1, g2 = _fs(a * a + b * b)
+    sf1 = s * f1
+    p = np.stack([a * sf1, b * sf1, s * f2])
+    sg1 = 2.0 * s * g1
+    sg2 = 2.0 * s * g2
+    ab = a * b * sg1
+    rows = (
+        (sf1 + a * a * sg1, ab, a * f1),
+        (ab, sf1 + b * b * sg1, b * f1),
+        (a * sg2, b * sg2, f2),
+    )
+    if xi is None:
+        ka, kb, ks = 1.0 / sd, 1.0 / td, 1.0 / 3.0
+    else:
+        ka, kb, ks = xi / sd, xi / td, xi / 3.0
+    J = np.empty((3,) + p.shape)
+    for r, (da, db, ds) in enumerate(rows):
+        ua, ub, us = da * ka, db * kb, ds * ks
+        w = ub + us
+        np.subtract(us, 2.0 * ub, out=J[r, 0])
+        np.add(w, ua, out=J[r, 1])
+        np.subtract(w, ua, out=J[r, 2])
+    return p, J
 
 
-def jacobian_b(q, xi, d):
-    """Eq. (6), J(q_b, xi_b) = dp/dq for each run: xi a float or (B,), (B, 3, 3)."""
-    a, b, s = _bend(q, xi, d)
-    xi = np.broadcast_to(np.asarray(xi, dtype=float), a.shape)
-    t = a * a + b * b
-    f1, f2, g1, g2 = kinematics._fs(t, derivatives=True)
-    D = np.empty(a.shape + (3, 3))
-    D[:, 0, 0] = s * f1 + 2.0 * a * a * s * g1
-    D[:, 0, 1] = 2.0 * a * b * s * g1
-    D[:, 0, 2] = a * f1
-    D[:, 1, 0] = D[:, 0, 1]
-    D[:, 1, 1] = s * f1 + 2.0 * b * b * s * g1
-    D[:, 1, 2] = b * f1
-    D[:, 2, 0] = 2.0 * a * s * g2
-    D[:, 2, 1] = 2.0 * b * s * g2
-    D[:, 2, 2] = f2
-    return (D * xi[:, None, None]) @ _tendon_map(d)
-
-
-def _tendon_map(d):
-    """d(a, b, s)/dq at xi = 1 for each run, (B, 3, 3) (continuum.kinematics.jacobian's M)."""
-    M = np.empty((d.shape[0], 3, 3))
-    M[:, 0, 0] = 0.0
-    M[:, 0, 1] = 1.0 / (_SQRT3 * d)
-    M[:, 0, 2] = -1.0 / (_SQRT3 * d)
-    M[:, 1, 0] = -2.0 / (3.0 * d)
-    M[:, 1, 1] = 1.0 / (3.0 * d)
-    M[:, 1, 2] = 1.0 / (3.0 * d)
-    M[:, 2, :] = 1.0 / 3.0
-    return M
-
-
-def uniform_points(q, n: int, d):
-    """Backbone points at xi = k/(n-1), k = 0..n-1, for each run, (B, n, 3).
+def uniform_points(q, n: int, sd, td):
+    """Backbone points at xi = k/(n-1), k = 0..n-1, for each run: x, y, z (B, n) each.
 
     On the arc, p(xi) = (a1 s1 (1 - cos xi th)/th^2, b1 s1 (1 - cos xi th)/th^2,
     s1 sin(xi th)/th) with (a1, b1, s1) the bend coordinates at xi = 1 and
@@ -177,14 +206,11 @@ def uniform_points(q, n: int, d):
     imaginary part of a product of small rotations keeps its relative
     accuracy, so S_k = Im(w^k)/th is accurate near straight; at th = 0 it is
     k / (2 (n-1)).)"""
-    l1, l2, l3 = q[:, 0], q[:, 1], q[:, 2]
-    a1 = (l2 - l3) / (_SQRT3 * d)
-    b1 = (l2 + l3 - 2.0 * l1) / (3.0 * d)
-    s1 = (l1 + l2 + l3) / 3.0
+    a1, b1, s1 = _abs(q, sd, td)
     th = np.sqrt(a1 * a1 + b1 * b1)
     m = 2 * (n - 1)
     h = th / m
-    B = q.shape[0]
+    B = q.shape[-1]
     powers = np.empty((B, n), dtype=complex)
     powers[:, 0] = 1.0
     powers[:, 1:] = (np.cos(h) + 1j * np.sin(h))[:, None]
@@ -193,97 +219,135 @@ def uniform_points(q, n: int, d):
     S = powers.imag / np.where(straight, 1.0, th)[:, None]
     if straight.any():
         S[straight] = np.arange(n) / m
-    C = powers.real
     lateral = 2.0 * s1[:, None] * S * S
-    out = np.empty((q.shape[0], n, 3))
-    out[..., 0] = a1[:, None] * lateral
-    out[..., 1] = b1[:, None] * lateral
-    out[..., 2] = 2.0 * s1[:, None] * S * C
-    return out
+    return a1[:, None] * lateral, b1[:, None] * lateral, 2.0 * s1[:, None] * S * powers.real
 
 
-def closest_points_b(q, centres, d, samples: int = CLEARANCE_SAMPLES):
-    """continuum.geometry.closest_points for each run: centres (B, M, 3) ->
-    (xi* (B, M), distance (B, M))."""
-    B, M = centres.shape[:2]
+def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
+    """continuum.geometry.closest_points for each run: centres (3, M, B) ->
+    (xi* (M, B), distance (M, B)): the best of ``samples`` backbone samples,
+    refined by a parabola through its neighbours and kept where no worse."""
+    M, B = centres.shape[1], centres.shape[2]
     xi = np.linspace(0.0, 1.0, samples)
-    pts = uniform_points(q, samples, d)  # (B, N, 3)
-    diff = pts[:, None, :, :] - centres[:, :, None, :]
-    d2 = np.einsum("bmni,bmni->bmn", diff, diff)  # (B, M, N)
-    k = np.argmin(d2, axis=-1)
-    km = np.clip(k, 1, samples - 2)
-    y0 = np.take_along_axis(d2, (km - 1)[..., None], -1)[..., 0]
-    y1 = np.take_along_axis(d2, km[..., None], -1)[..., 0]
-    y2 = np.take_along_axis(d2, (km + 1)[..., None], -1)[..., 0]
-    denom = y0 - 2.0 * y1 + y2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
     h = xi[1] - xi[0]
-    xi_star = np.clip(xi[km] + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)  # (B, M)
-    p_star = positions_along(q, xi_star, d)  # (B, M, 3)
-    dist_star = np.linalg.norm(p_star - centres, axis=-1)
-    dist_k = np.sqrt(np.take_along_axis(d2, k[..., None], -1)[..., 0])
-    better = dist_star <= dist_k
-    return np.where(better, xi_star, xi[k]), np.where(better, dist_star, dist_k)
+    px, py, pz = uniform_points(q, samples, sd, td)  # (B, N) each
+    rows = np.arange(B) * samples
+    xi_out = np.empty((M, B))
+    dist_out = np.empty((M, B))
+    for j in range(M):
+        cx, cy, cz = centres[0, j][:, None], centres[1, j][:, None], centres[2, j][:, None]
+        dx, dy, dz = px - cx, py - cy, pz - cz
+        d2 = dx * dx + dy * dy + dz * dz  # (B, N)
+        k = np.argmin(d2, axis=1)
+        km = np.clip(k, 1, samples - 2)
+        flat = d2.ravel()
+        y0, y1, y2 = flat[rows + km - 1], flat[rows + km], flat[rows + km + 1]
+        denom = y0 - 2.0 * y1 + y2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
+        xi_star = np.clip(xi[km] + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
+        p_star = point(q, sd, td, xi_star)
+        ex, ey, ez = p_star[0] - centres[0, j], p_star[1] - centres[1, j], p_star[2] - centres[2, j]
+        dist_star = np.sqrt(ex * ex + ey * ey + ez * ez)
+        dist_k = np.sqrt(flat[rows + k])
+        better = dist_star <= dist_k
+        xi_out[j] = np.where(better, xi_star, xi[k])
+        dist_out[j] = np.where(better, dist_star, dist_k)
+    return xi_out, dist_out
 
 
 # --------------------------------------------------------------------------
-# small batched linear algebra with the single-run fallback of a singular matrix
+# 3x3 algebra on components, the run axis last
+
+
+def _mm(A, B):
+    """A B per run, (3, 3, B)."""
+    return np.einsum("ijb,jkb->ikb", A, B)
+
+
+def _mmT(A, B):
+    """A B^T per run, (3, 3, B)."""
+    return np.einsum("ijb,kjb->ikb", A, B)
+
+
+def _mv(A, v):
+    """A v per run, (3, B)."""
+    return np.einsum("ijb,jb->ib", A, v)
+
+
+def _dot(u, v):
+    """u . v per run, (B,)."""
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
 def _inv(A):
     """A^-1 of each 3x3 (adjugate over determinant) and the mask of the runs
     where it does not exist (determinant 0 or not finite; NaN/inf there)."""
-    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
-    d, e, f = A[:, 1, 0], A[:, 1, 1], A[:, 1, 2]
-    g, h, i = A[:, 2, 0], A[:, 2, 1], A[:, 2, 2]
+    a, b, c = A[0]
+    d, e, f = A[1]
+    g, h, i = A[2]
     out = np.empty_like(A)
-    out[:, 0, 0] = e * i - f * h
-    out[:, 1, 0] = f * g - d * i
-    out[:, 2, 0] = d * h - e * g
-    out[:, 0, 1] = c * h - b * i
-    out[:, 1, 1] = a * i - c * g
-    out[:, 2, 1] = b * g - a * h
-    out[:, 0, 2] = b * f - c * e
-    out[:, 1, 2] = c * d - a * f
-    out[:, 2, 2] = a * e - b * d
-    det = a * out[:, 0, 0] + b * out[:, 1, 0] + c * out[:, 2, 0]
+    out[0, 0] = e * i - f * h
+    out[1, 0] = f * g - d * i
+    out[2, 0] = d * h - e * g
+    out[0, 1] = c * h - b * i
+    out[1, 1] = a * i - c * g
+    out[2, 1] = b * g - a * h
+    out[0, 2] = b * f - c * e
+    out[1, 2] = c * d - a * f
+    out[2, 2] = a * e - b * d
+    det = a * out[0, 0] + b * out[1, 0] + c * out[2, 0]
     singular = ~(np.isfinite(det) & (det != 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
-        return out / det[:, None, None], singular
+        out /= det
+    return out, singular
 
 
-def _solve(A, b):
-    """x with A x = b per run (A (B, 3, 3), b (B, 3)) and the (B,) mask of the
+def _solve(A, v):
+    """x with A x = v per run (A (3, 3, B), v (3, B)) and the (B,) mask of the
     runs where A is singular."""
     inv, singular = _inv(A)
-    return np.einsum("bij,bj->bi", inv, b), singular
+    return _mv(inv, v), singular
 
 
-def _largest_eigenvalue_below(C, bound):
-    """Whether every eigenvalue of the symmetric C (B, 3, 3) is < bound (B,):
+def _all_below(C, bound):
+    """Whether every eigenvalue of the symmetric C (3, 3, B) is < bound (B,):
     bound I - C positive definite, by its leading principal minors (Sylvester)."""
-    M = bound[:, None, None] * _EYE3 - C
-    m1 = M[:, 0, 0]
-    m2 = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
-    det = (
-        M[:, 0, 0] * (M[:, 1, 1] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 1])
-        - M[:, 0, 1] * (M[:, 1, 0] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 0])
-        + M[:, 0, 2] * (M[:, 1, 0] * M[:, 2, 1] - M[:, 1, 1] * M[:, 2, 0])
-    )
-    return (m1 > 0.0) & (m2 > 0.0) & (det > 0.0)
+    m00, m11, m22 = bound - C[0, 0], bound - C[1, 1], bound - C[2, 2]
+    m01, m02, m10, m12, m20, m21 = -C[0, 1], -C[0, 2], -C[1, 0], -C[1, 2], -C[2, 0], -C[2, 1]
+    m2 = m00 * m11 - m01 * m10
+    det = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20)
+    return (m00 > 0.0) & (m2 > 0.0) & (det > 0.0)
 
 
-def _T(A):
-    return np.swapaxes(A, -1, -2)
+def _first_min(values):
+    """Smallest of values (K, B) per run and its first index (np.argmin's), (B,) each."""
+    best = values[0]
+    where = np.zeros(best.shape, dtype=int)
+    for k in range(1, values.shape[0]):
+        closer = values[k] < best
+        best = np.where(closer, values[k], best)
+        where = np.where(closer, k, where)
+    return best, where
 
 
-def _mv(A, v):
-    return (A @ v[..., None])[..., 0]
+def _max_abs(v):
+    """max_i |v_i| per run for v (3, B)."""
+    return np.maximum(np.maximum(np.abs(v[0]), np.abs(v[1])), np.abs(v[2]))
 
 
-def _all_finite(a, axes):
-    return np.all(np.isfinite(a), axis=axes)
+def _finite(a):
+    """Whether every component of each run is finite, (B,)."""
+    return np.isfinite(a.reshape(-1, a.shape[-1])).all(axis=0)
+
+
+def _eye_minus(A):
+    """I - A per run."""
+    out = -A
+    out[0, 0] += 1.0
+    out[1, 1] += 1.0
+    out[2, 2] += 1.0
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -291,101 +355,136 @@ def _all_finite(a, axes):
 
 
 class BatchEKF:
-    """:class:`continuum.estimation.TendonEKF` with a batch axis.
+    """:class:`continuum.estimation.TendonEKF` with a batch axis (last).
 
-    x (B, 3), P (B, 3, 3); Q, R (B, 3, 3); dt a float; d, iterations (B,).
-    :meth:`step` predicts x + dt u, P + Q and, for the runs with a measurement,
-    applies filterpy's update (K = P H^T S^-1, Joseph form) linearised at the
-    prediction, then re-linearised at its own result while ``iterations``
-    allows and a pass moves the state by at least IEKF_TOL; an update whose
-    state, covariance or S is not finite (or whose S is singular) is rejected
-    and the prediction kept.
+    x (3, B), P (3, 3, B); Q, R (3, 3, B); dt a float; sd = sqrt(3) d, td = 3 d
+    and iterations (B,). :meth:`step` predicts x + dt u, P + Q and, for the
+    runs with a measurement, applies filterpy's update (K = P H^T S^-1, Joseph
+    form) linearised at the prediction, then re-linearised at its own result
+    while ``iterations`` allows and a pass moves the state by at least
+    IEKF_TOL; an update whose state, covariance or S is not finite (or whose S
+    is singular) is rejected and the prediction kept.
     """
 
-    def __init__(self, x0, P0, Q, R, dt: float, d, iterations):
+    PER_RUN = (
+        "x",
+        "P",
+        "Q",
+        "R",
+        "sd",
+        "td",
+        "iterations",
+        "nis",
+        "updated",
+        "_nis_ring",
+        "_nis_sum",
+        "_nis_count",
+        "updates",
+        "rejected_updates",
+    )
+
+    def __init__(self, x0, P0, Q, R, dt: float, sd, td, iterations):
         self.x = np.array(x0, dtype=float)
         self.P = np.array(P0, dtype=float)
         self.Q = np.asarray(Q, dtype=float)
         self.R = np.asarray(R, dtype=float)
         self.dt = float(dt)
-        self.d = np.asarray(d, dtype=float)
+        self.sd = np.asarray(sd, dtype=float)
+        self.td = np.asarray(td, dtype=float)
         self.iterations = np.asarray(iterations, dtype=int)
-        B = self.x.shape[0]
-        self.innovation = np.full((B, 3), np.nan)
+        B = self.x.shape[-1]
         self.nis = np.full(B, np.nan)
         """Last NIS (NaN on a tick without an accepted update)."""
         self.updated = np.zeros(B, dtype=bool)
         """Whether this tick's update was accepted."""
-        self._nis_ring = np.zeros((B, NIS_WINDOW))
+        self._nis_ring = np.zeros((NIS_WINDOW, B))
+        self._nis_sum = np.zeros(B)
         self._nis_count = np.zeros(B, dtype=int)
         self.updates = np.zeros(B, dtype=int)
         self.rejected_updates = np.zeros(B, dtype=int)
+
+    def keep(self, rows):
+        """Keep only the runs ``rows`` (an index array), in that order."""
+        for name in self.PER_RUN:
+            setattr(self, name, getattr(self, name)[..., rows])
 
     def windowed_nis(self):
         """Mean NIS over the last NIS_WINDOW accepted updates, NaN before any, (B,)."""
         n = np.minimum(self._nis_count, NIS_WINDOW)
         with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(n > 0, np.sum(self._nis_ring, axis=1) / np.maximum(n, 1), np.nan)
+            return np.where(n > 0, self._nis_sum / np.maximum(n, 1), np.nan)
 
-    def _pass(self, x_lin, x_prior, P_prior, z, H, h_lin, R):
-        """One filterpy update from the prior with the measurement linearised
-        about x_lin (g(x) ~ h_lin + H (x - x_lin)); returns x, P, y, S."""
-        hx = h_lin + _mv(H, x_prior - x_lin)
-        PHT = P_prior @ _T(H)
-        S = H @ PHT + R
+    @staticmethod
+    def _pass(x_prior, P_prior, z, H, hx, R):
+        """One filterpy update from the prior with the measurement predicted as
+        hx at the prior and Jacobian H; returns x, P, S^-1 and the mask of a
+        singular S."""
+        PHT = _mmT(P_prior, H)
+        S = _mm(H, PHT) + R
         S_inv, singular = _inv(S)
-        K = PHT @ S_inv
-        y = z - hx
-        x = x_prior + _mv(K, y)
-        I_KH = _EYE3 - K @ H
-        P = (I_KH @ P_prior) @ _T(I_KH) + (K @ R) @ _T(K)
-        return x, P, y, S, singular
+        K = _mm(PHT, S_inv)
+        x = x_prior + _mv(K, z - hx)
+        I_KH = _eye_minus(_mm(K, H))
+        P = _mmT(_mm(I_KH, P_prior), I_KH) + _mmT(_mm(K, R), K)
+        return x, P, S, S_inv, singular
 
     def step(self, u, z, measured):
-        """Predict with u (B, 3); update the ``measured`` runs with z (B, 3)."""
+        """Predict with u (3, B); update the ``measured`` runs with z (3, B)."""
         self.x = self.x + self.dt * u
         self.P = self.P + self.Q
-        self.updated = np.zeros_like(measured)
-        self.nis = np.full(self.x.shape[0], np.nan)
-        self.innovation = np.full(self.x.shape, np.nan)
-        idx = np.flatnonzero(measured)
-        if idx.size == 0:
-            return
-        x_prior, P_prior, zz = self.x[idx], self.P[idx], z[idx]
-        d = self.d[idx]
-        iters = self.iterations[idx]
+        B = self.x.shape[-1]
+        self.updated = np.zeros(B, dtype=bool)
+        self.nis = np.full(B, np.nan)
+        every = bool(measured.all())
+        if every:
+            idx = None
+            x_prior, P_prior, zz, sd, td, R, iters = self.x, self.P, z, self.sd, self.td, self.R, self.iterations
+        else:
+            idx = np.flatnonzero(measured)
+            if idx.size == 0:
+                return
+            x_prior, P_prior, zz = self.x[:, idx], self.P[..., idx], z[:, idx]
+            sd, td, R, iters = self.sd[idx], self.td[idx], self.R[..., idx], self.iterations[idx]
         with np.errstate(all="ignore"):
-            H = jacobian_b(x_prior, 1.0, d)
-            h = position_b(x_prior, 1.0, d)
-            R = self.R[idx]
-            x, P, nu, S, bad = self._pass(x_prior, x_prior, P_prior, zz, H, h, R)
+            h, H = point_and_jacobian(x_prior, sd, td)
+            nu = zz - h
+            x, P, S, S_inv, bad = self._pass(x_prior, P_prior, zz, H, h, R)
             going = iters > 1
             for i in range(int(iters.max()) - 1):
-                going &= (i < iters - 1) & ~(np.max(np.abs(x - x_prior), axis=1) < IEKF_TOL)
-                going &= _all_finite(x, 1)
+                going &= (i < iters - 1) & ~(_max_abs(x - x_prior) < IEKF_TOL)
+                going &= _finite(x)
                 if not going.any():
                     break
                 g = np.flatnonzero(going)
-                x_i = x[g]
-                H_i = jacobian_b(x_i, 1.0, d[g])
-                h_i = position_b(x_i, 1.0, d[g])
-                x_new, P_new, _, _, bad_g = self._pass(x_i, x_prior[g], P_prior[g], zz[g], H_i, h_i, R[g])
-                x[g], P[g] = x_new, P_new
+                x_i = x[:, g]
+                xp = x_prior[:, g]
+                h_i, H_i = point_and_jacobian(x_i, sd[g], td[g])
+                # the measurement linearised about x_i, evaluated at the prior
+                hx = h_i + _mv(H_i, xp - x_i)
+                x_new, P_new, _, _, bad_g = self._pass(xp, P_prior[..., g], zz[:, g], H_i, hx, R[..., g])
+                x[:, g] = x_new
+                P[..., g] = P_new
                 bad[g] |= bad_g
-                going[g] &= ~(np.max(np.abs(x_new - x_i), axis=1) < IEKF_TOL)
-            ok = ~bad & _all_finite(x, 1) & _all_finite(P, (1, 2)) & _all_finite(S, (1, 2))
-            S_ok = np.where(ok[:, None, None], S, _EYE3)
-            nis, bad_nis = _solve(S_ok, nu)
-            nis = np.einsum("bi,bi->b", nu, nis)
-        acc = idx[ok]
-        P_acc = P[ok]
-        self.x[acc] = x[ok]
-        self.P[acc] = 0.5 * (P_acc + _T(P_acc))
-        self.rejected_updates[idx[~ok]] += 1
-        self.innovation[acc] = nu[ok]
-        self.nis[acc] = nis[ok]
+                going[g] &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
+            ok = ~bad & _finite(x) & _finite(P) & _finite(S)
+            nis = _dot(nu, _mv(S_inv, nu))
+        P = 0.5 * (P + P.swapaxes(0, 1))
+        if every and ok.all():
+            acc = np.arange(B)
+            self.x, self.P = x, P
+            nis_acc = nis
+        else:
+            rows = np.flatnonzero(ok)
+            acc = rows if idx is None else idx[rows]
+            self.x[:, acc] = x[:, rows]
+            self.P[..., acc] = P[..., rows]
+            self.rejected_updates[np.flatnonzero(~ok) if idx is None else idx[~ok]] += 1
+            nis_acc = nis[rows]
+        self.nis[acc] = nis_acc
         self.updated[acc] = True
-        self._nis_ring[acc, self._nis_count[acc] % NIS_WINDOW] = nis[ok]
+        slot = self._nis_count[acc] % NIS_WINDOW
+        self._nis_sum[acc] += nis_acc - self._nis_ring[slot, acc]
+        self._nis_ring[slot, acc] = nis_acc
         self._nis_count[acc] += 1
         self.updates[acc] += 1
 
@@ -398,7 +497,9 @@ class _Streams:
     """Per-run generators seeded as Simulation.reset seeds them; the tracker's
     normals, the dropout's uniforms and the process noise's normals are drawn
     RANDOM_BLOCK ticks ahead (a generator gives the same numbers one by one
-    or in one call)."""
+    or in one call). Buffers keep the run axis last."""
+
+    PER_RUN = ("use_dropout", "use_process", "_normals", "_normal_ptr", "_uniforms", "_process")
 
     def __init__(self, seeds, dropout, process_sigma):
         self.sensor, self.dropout, self.process, self.init = [], [], [], []
@@ -409,45 +510,59 @@ class _Streams:
             self.dropout.append(np.random.default_rng(dropout_ss))
             self.process.append(np.random.default_rng(process_ss))
         B = len(seeds)
-        self.use_dropout = np.flatnonzero(np.asarray(dropout) > 0.0)
-        self.use_process = np.flatnonzero(np.asarray(process_sigma) > 0.0)
-        self._normals = (
-            np.stack([g.standard_normal((RANDOM_BLOCK, 3)) for g in self.sensor])
-            if B
-            else np.zeros((0, RANDOM_BLOCK, 3))
-        )
+        self.use_dropout = np.asarray(dropout) > 0.0
+        self.use_process = np.asarray(process_sigma) > 0.0
+        self._normals = np.empty((RANDOM_BLOCK, 3, B))
+        for i, g in enumerate(self.sensor):
+            self._normals[:, :, i] = g.standard_normal((RANDOM_BLOCK, 3))
         self._normal_ptr = np.zeros(B, dtype=int)
-        self._uniforms = np.zeros((B, RANDOM_BLOCK))
-        self._process = np.zeros((B, RANDOM_BLOCK, 3))
+        self._uniforms = np.zeros((RANDOM_BLOCK, B))
+        self._process = np.zeros((RANDOM_BLOCK, 3, B))
         self._k = 0
+
+    def keep(self, rows):
+        """Keep only the runs ``rows`` (an index array), in that order."""
+        for name in self.PER_RUN:
+            setattr(self, name, getattr(self, name)[..., rows])
+        rows = rows.tolist()
+        for name in ("sensor", "dropout", "process", "init"):
+            gens = getattr(self, name)
+            setattr(self, name, [gens[i] for i in rows])
 
     def tick(self):
         """Refill the per-tick streams at the start of each block; returns the
         column of this tick."""
         col = self._k % RANDOM_BLOCK
         if col == 0:
-            for i in self.use_dropout.tolist():
-                self._uniforms[i] = self.dropout[i].random(RANDOM_BLOCK)
-            for i in self.use_process.tolist():
-                self._process[i] = self.process[i].standard_normal((RANDOM_BLOCK, 3))
+            for i in np.flatnonzero(self.use_dropout).tolist():
+                self._uniforms[:, i] = self.dropout[i].random(RANDOM_BLOCK)
+            for i in np.flatnonzero(self.use_process).tolist():
+                self._process[:, :, i] = self.process[i].standard_normal((RANDOM_BLOCK, 3))
         self._k += 1
         return col
 
     def uniforms(self, col):
-        return self._uniforms[:, col]
+        return self._uniforms[col]
 
     def process_normals(self, col):
-        return self._process[:, col]
+        return self._process[col]
 
-    def sensor_normals(self, measured):
-        """The next tracker normals of the ``measured`` runs, (B, 3) (zeros elsewhere)."""
-        out = np.zeros((measured.shape[0], 3))
-        idx = np.flatnonzero(measured)
-        out[idx] = self._normals[idx, self._normal_ptr[idx]]
-        self._normal_ptr[idx] += 1
-        for i in np.flatnonzero(self._normal_ptr >= RANDOM_BLOCK).tolist():
-            self._normals[i] = self.sensor[i].standard_normal((RANDOM_BLOCK, 3))
-            self._normal_ptr[i] = 0
+    def sensor_normals(self, measured, every: bool):
+        """The next tracker normals of the ``measured`` runs, (3, B) (zeros
+        elsewhere); ``every``: all runs are measured."""
+        B = measured.shape[0]
+        ptr = self._normal_ptr
+        if every and B and ptr[0] == ptr[-1] and np.all(ptr == ptr[0]):
+            out = self._normals[int(ptr[0])].copy()
+            ptr += 1
+        else:
+            out = np.zeros((3, B))
+            idx = np.flatnonzero(measured)
+            out[:, idx] = self._normals[ptr[idx], :, idx].T
+            ptr[idx] += 1
+        for i in np.flatnonzero(ptr >= RANDOM_BLOCK).tolist():
+            self._normals[:, :, i] = self.sensor[i].standard_normal((RANDOM_BLOCK, 3))
+            ptr[i] = 0
         return out
 
 
@@ -462,6 +577,39 @@ class BatchMetrics:
     the next one, if the last tick is inside); means "from the settle time on"
     keep sums restarted at every tick outside it.
     """
+
+    PER_RUN = (
+        "steps",
+        "has_target",
+        "moving",
+        "collisions",
+        "saturated",
+        "hold",
+        "unconverged",
+        "dropout",
+        "nonfinite",
+        "first_collision",
+        "min_clear",
+        "min_clear_xi",
+        "tip_bad",
+        "state_bad",
+        "tip_sq_since",
+        "tip_n_since",
+        "nees_sum",
+        "nis_sum",
+        "nis_n",
+        "nees_since",
+        "nees_n_since",
+        "nis_since",
+        "nis_n_since",
+        "last_tip_outside",
+        "last_state_outside",
+        "track_sq",
+        "track_sq_late",
+        "tip_err_last",
+        "reached",
+        "max_dev",
+    )
 
     def __init__(self, B: int, steps, dt: float, has_target, moving_target, n_obstacles: int):
         z = lambda: np.zeros(B)  # noqa: E731
@@ -490,12 +638,17 @@ class BatchMetrics:
         self.reached = np.full(B, -1)
         self.max_dev = np.full(B, -np.inf)
 
+    def keep(self, rows):
+        """Keep only the runs ``rows`` (an index array), in that order."""
+        for name in self.PER_RUN:
+            setattr(self, name, getattr(self, name)[rows])
+        self.B = len(rows)
+
     def add(
         self,
         *,
-        tip_true,
-        tip_est,
-        target,
+        tip_est_error,
+        tip_error,
         q_err_max,
         clearance,
         clearance_xi,
@@ -509,44 +662,44 @@ class BatchMetrics:
         nonfinite,
         dropped,
     ):
-        """One tick of every run (arrays (B,) or (B, 3); clearance +inf without
+        """One tick of every run, arrays (B,): ``tip_est_error`` |tip_est -
+        tip_true|, ``tip_error`` |tip_true - target|, ``clearance`` +inf without
         obstacles; ``measured``: an update was accepted (its NIS counts);
-        ``dropped``: the tracker gave no reading)."""
+        ``dropped``: the tracker gave no reading."""
         k = self.k
-        tip_err_est = np.linalg.norm(tip_est - tip_true, axis=1)
-        tip_out = ~(tip_err_est <= TIP_SETTLE_M)
+        tip_out = ~(tip_est_error <= TIP_SETTLE_M)
         state_out = ~(q_err_max <= STATE_SETTLE_M)
-        self.tip_bad = np.where(tip_out, k, self.tip_bad)
-        self.state_bad = np.where(state_out, k, self.state_bad)
+        np.copyto(self.tip_bad, k, where=tip_out)
+        np.copyto(self.state_bad, k, where=state_out)
         self.last_tip_outside, self.last_state_outside = tip_out, state_out
-        self.tip_sq_since = np.where(tip_out, 0.0, self.tip_sq_since + tip_err_est * tip_err_est)
+        self.tip_sq_since = np.where(tip_out, 0.0, self.tip_sq_since + tip_est_error * tip_est_error)
         self.tip_n_since = np.where(tip_out, 0, self.tip_n_since + 1)
         self.nees_sum = self.nees_sum + nees
         nis0 = np.where(measured, nis, 0.0)
         self.nis_sum = self.nis_sum + nis0
-        self.nis_n = self.nis_n + measured
+        self.nis_n += measured
         self.nees_since = np.where(state_out, 0.0, self.nees_since + nees)
         self.nees_n_since = np.where(state_out, 0, self.nees_n_since + 1)
         self.nis_since = np.where(state_out, 0.0, self.nis_since + nis0)
         self.nis_n_since = np.where(state_out, 0, self.nis_n_since + measured)
-        self.collisions += collision
-        self.first_collision = np.where(collision & (self.first_collision < 0), k, self.first_collision)
-        better = clearance < self.min_clear
-        self.min_clear = np.where(better, clearance, self.min_clear)
-        self.min_clear_xi = np.where(better, clearance_xi, self.min_clear_xi)
+        if self.n_obstacles:
+            self.collisions += collision
+            np.copyto(self.first_collision, k, where=collision & (self.first_collision < 0))
+            better = clearance < self.min_clear
+            np.copyto(self.min_clear, clearance, where=better)
+            np.copyto(self.min_clear_xi, clearance_xi, where=better)
         self.saturated += saturated
         self.hold += hold
         self.unconverged += ~converged
         self.dropout += dropped
         self.nonfinite += nonfinite
-        tip_err = np.linalg.norm(tip_true - target, axis=1)
-        self.tip_err_last = tip_err
-        sq = tip_err * tip_err
-        self.track_sq = self.track_sq + sq
-        self.track_sq_late = np.where(k >= self.steps // 2, self.track_sq_late + sq, self.track_sq_late)
-        newly = (self.reached < 0) & (tip_err <= TARGET_REACHED_M)
-        self.reached = np.where(newly, k, self.reached)
-        self.max_dev = np.where(self.reached >= 0, np.maximum(self.max_dev, tip_err), self.max_dev)
+        self.tip_err_last = tip_error
+        if self.moving.any():
+            sq = tip_error * tip_error
+            self.track_sq = self.track_sq + sq
+            self.track_sq_late = np.where(k >= self.steps // 2, self.track_sq_late + sq, self.track_sq_late)
+        np.copyto(self.reached, k, where=(self.reached < 0) & (tip_error <= TARGET_REACHED_M))
+        np.copyto(self.max_dev, np.maximum(self.max_dev, tip_error), where=self.reached >= 0)
         self.k += 1
 
     def summary(self, b: int, sc: Scenario, per_run_wall: float = 0.0) -> dict:
@@ -608,20 +761,21 @@ def _mean(total, count):
 
 
 # --------------------------------------------------------------------------
-# per-run parameters as arrays
+# per-run parameters as arrays, the run axis last
 
 
 def _stack(scenarios, get):
-    return np.array([get(sc) for sc in scenarios], dtype=float)
+    """One number (or tuple) per run: (B,) or (n, B)."""
+    return np.array([get(sc) for sc in scenarios], dtype=float).T
 
 
 def _targets(scenarios, tip0):
     """Per-run target description: kind (0 = hold the start tip, 1 = fixed,
-    2 = circle), fixed position (B, 3), circle centre (B, 3), radius, omega (B,)."""
+    2 = circle), fixed position (3, B), circle centre (3, B), radius, omega (B,)."""
     B = len(scenarios)
     kind = np.zeros(B, dtype=int)
     fixed = np.array(tip0, dtype=float)
-    centre = np.zeros((B, 3))
+    centre = np.zeros((3, B))
     radius = np.zeros(B)
     omega = np.zeros(B)
     for b, sc in enumerate(scenarios):
@@ -630,54 +784,60 @@ def _targets(scenarios, tip0):
             continue
         if tg.circle is not None:
             kind[b] = 2
-            centre[b] = tg.circle.center
+            centre[:, b] = tg.circle.center
             radius[b] = tg.circle.radius
             omega[b] = 2.0 * math.pi / tg.circle.period
         else:
             kind[b] = 1
-            fixed[b] = tg.position
+            fixed[:, b] = tg.position
     return kind, fixed, centre, radius, omega
 
 
 def _obstacle_paths(scenarios, M):
-    """Per-run obstacle motion: start (B, M, 3), velocity (B, M, 3), radius
-    (B, M) and padded waypoints (times (B, M, W) with +inf padding, points
-    (B, M, W, 3), count (B, M)) for the obstacles that have them."""
+    """Per-run obstacle motion: start (3, M, B), velocity (3, M, B), radius
+    (M, B) and padded waypoints (times (M, W, B) with +inf padding, points
+    (M, W, 3, B), count (M, B)) for the obstacles that have them."""
     B = len(scenarios)
-    start = np.zeros((B, M, 3))
-    vel = np.zeros((B, M, 3))
-    radius = np.zeros((B, M))
+    start = np.zeros((3, M, B))
+    vel = np.zeros((3, M, B))
+    radius = np.zeros((M, B))
     W = max([len(o.waypoints) for sc in scenarios for o in sc.obstacles if o.waypoints] or [0])
-    wt = np.full((B, M, max(W, 1)), np.inf)
-    wp = np.zeros((B, M, max(W, 1), 3))
-    wn = np.zeros((B, M), dtype=int)
+    wt = np.full((M, max(W, 1), B), np.inf)
+    wp = np.zeros((M, max(W, 1), 3, B))
+    wn = np.zeros((M, B), dtype=int)
     for b, sc in enumerate(scenarios):
         for m, o in enumerate(sc.obstacles):
-            start[b, m] = o.position
-            vel[b, m] = o.velocity
-            radius[b, m] = o.radius
+            start[:, m, b] = o.position
+            vel[:, m, b] = o.velocity
+            radius[m, b] = o.radius
             if o.waypoints:
                 rows = np.asarray(o.waypoints, dtype=float)
-                wn[b, m] = rows.shape[0]
-                wt[b, m, : rows.shape[0]] = rows[:, 0]
-                wp[b, m, : rows.shape[0]] = rows[:, 1:]
+                wn[m, b] = rows.shape[0]
+                wt[m, : rows.shape[0], b] = rows[:, 0]
+                wp[m, : rows.shape[0], :, b] = rows[:, 1:]
     return start, vel, radius, wt, wp, wn
 
 
 def _waypoint_positions(t, wt, wp, wn):
-    """np.interp of each waypoint track at t (held at the ends), (B, M, 3)."""
-    j = np.sum(wt <= t, axis=-1)  # waypoints at or before t
+    """np.interp of each waypoint track at t (held at the ends), (3, M, B)."""
+    j = np.sum(wt <= t, axis=1)  # waypoints at or before t, (M, B)
     last = np.maximum(wn - 1, 0)
     lo = np.clip(j - 1, 0, last)
     hi = np.clip(j, 0, last)
-    t_lo = np.take_along_axis(wt, lo[..., None], -1)[..., 0]
-    t_hi = np.take_along_axis(wt, hi[..., None], -1)[..., 0]
-    p_lo = np.take_along_axis(wp, lo[..., None, None], -2)[..., 0, :]
-    p_hi = np.take_along_axis(wp, hi[..., None, None], -2)[..., 0, :]
+    t_lo = np.take_along_axis(wt, lo[:, None, :], 1)[:, 0]
+    t_hi = np.take_along_axis(wt, hi[:, None, :], 1)[:, 0]
+    p_lo = np.take_along_axis(wp, lo[:, None, None, :], 1)[:, 0]  # (M, 3, B)
+    p_hi = np.take_along_axis(wp, hi[:, None, None, :], 1)[:, 0]
     with np.errstate(invalid="ignore", divide="ignore"):
-        slope = (p_hi - p_lo) / (t_hi - t_lo)[..., None]
-        inner = (hi > lo)[..., None]
-        return np.where(inner, slope * (t - t_lo)[..., None] + p_lo, np.where((j == 0)[..., None], p_lo, p_hi))
+        slope = (p_hi - p_lo) / (t_hi - t_lo)[:, None, :]
+        inner = (hi > lo)[:, None, :]
+        p = np.where(inner, slope * (t - t_lo)[:, None, :] + p_lo, np.where((j == 0)[:, None, :], p_lo, p_hi))
+    return p.transpose(1, 0, 2)
+
+
+def _norm(v):
+    """|v| over the first axis."""
+    return np.sqrt(np.sum(v * v, axis=0))
 
 
 # --------------------------------------------------------------------------
@@ -700,20 +860,62 @@ def _check_batch(scenarios: Sequence[Scenario]):
 
 
 class _Batch:
-    """The state of B runs of one shape; :meth:`step` is Simulation.step for all of them."""
+    """The state of B runs of one shape; :meth:`step` is Simulation.step for all
+    of them; :meth:`keep` drops finished runs from every array."""
 
-    # Runs past their last tick (k >= steps) keep being stepped (cheaper than
-    # compacting the arrays) but are no longer counted nor planned per run.
+    # Runs past their last tick (k >= steps) keep being stepped until they are
+    # dropped, but are no longer counted nor planned per run.
+    PER_RUN = (
+        "steps",
+        "ids",
+        "d",
+        "sd",
+        "td",
+        "body_radius",
+        "speed_max",
+        "q_min",
+        "q_max",
+        "process_sigma",
+        "sigma",
+        "dropout",
+        "c",
+        "eta",
+        "rho0",
+        "psp",
+        "sigma_gate",
+        "damping",
+        "k_unc",
+        "reach_base",
+        "lookahead",
+        "q_true",
+        "target_kind",
+        "target_fixed",
+        "circle_c",
+        "circle_r",
+        "circle_w",
+        "obs_start",
+        "obs_vel",
+        "obs_radius",
+        "wp_t",
+        "wp_p",
+        "wp_n",
+        "obs_vel_est",
+        "u_prev",
+    )
 
     def __init__(self, scenarios: Sequence[Scenario]):
         self.planner, M, _, dt = _check_batch(scenarios)
         self.steps = np.array([steps_of(sc) for sc in scenarios], dtype=int)
         self.scenarios = list(scenarios)
         B = len(scenarios)
+        self.ids = np.arange(B)
+        """Each row's index into the scenarios given."""
         self.B, self.M, self.dt = B, M, dt
         self.k = 0
         st = lambda get: _stack(scenarios, get)  # noqa: E731
         self.d = st(lambda s: s.robot.d)
+        self.sd = _SQRT3 * self.d
+        self.td = 3.0 * self.d
         self.body_radius = st(lambda s: s.robot.radius)
         self.speed_max = st(lambda s: s.robot.speed_max)
         self.q_min = st(lambda s: s.robot.q_min)
@@ -724,35 +926,43 @@ class _Batch:
         self.c = st(lambda s: s.field.c)
         self.eta = st(lambda s: s.field.eta)
         self.rho0 = st(lambda s: s.field.rho0)
-        self.psp = st(lambda s: s.field.psp)  # (B, n_psp)
+        self.psp = st(lambda s: s.field.psp).reshape(-1, B)  # (n_psp, B)
         self.sigma_gate = st(lambda s: s.safety.sigma_gate)
+        self.damping = st(lambda s: s.safety.damping)
+        self.k_unc = st(lambda s: s.safety.uncertainty_k)
+        self.reach_base = st(lambda s: s.safety.activation + s.safety.margin)
+        self.lookahead = st(lambda s: s.safety.lookahead)
         self.q_true = st(lambda s: s.robot.q0)
+        self.any_dropout = bool(np.any(self.dropout > 0.0))
+        self.any_process = bool(np.any(self.process_sigma > 0.0))
         self.streams = _Streams([s.seed for s in scenarios], self.dropout, self.process_sigma)
-        P0 = np.array([as_covariance(s.estimator.P0, "P0") for s in scenarios])
-        x0 = np.empty((B, 3))
+        P0 = np.array([as_covariance(s.estimator.P0, "P0") for s in scenarios])  # (B, 3, 3)
+        x0 = np.empty((3, B))
         for b, s in enumerate(scenarios):
             if isinstance(s.estimator.x0, str):
-                x0[b] = np.random.default_rng(self.streams.init[b]).multivariate_normal(self.q_true[b], P0[b])
+                x0[:, b] = np.random.default_rng(self.streams.init[b]).multivariate_normal(self.q_true[:, b], P0[b])
             else:
-                x0[b] = s.estimator.x0
+                x0[:, b] = s.estimator.x0
+        cov = lambda name: np.array(  # noqa: E731
+            [as_covariance(getattr(s.estimator, name), name) for s in scenarios]
+        ).transpose(1, 2, 0)
         self.ekf = BatchEKF(
             x0,
-            P0,
-            [as_covariance(s.estimator.Q, "Q") for s in scenarios],
-            [as_covariance(s.estimator.R, "R") for s in scenarios],
+            P0.transpose(1, 2, 0),
+            cov("Q"),
+            cov("R"),
             dt,
-            self.d,
+            self.sd,
+            self.td,
             [s.estimator.iterations for s in scenarios],
         )
-        self.tip0 = position_b(self.q_true, 1.0, self.d)
-        self.target_kind, self.target_fixed, self.circle_c, self.circle_r, self.circle_w = _targets(
-            scenarios, self.tip0
-        )
+        tip0 = point(self.q_true, self.sd, self.td)
+        self.target_kind, self.target_fixed, self.circle_c, self.circle_r, self.circle_w = _targets(scenarios, tip0)
         (self.obs_start, self.obs_vel, self.obs_radius, self.wp_t, self.wp_p, self.wp_n) = _obstacle_paths(scenarios, M)
         self.has_waypoints = bool(np.any(self.wp_n > 0))
         self.obs_prev = None
-        self.obs_vel_est = np.zeros((B, M, 3))
-        self.u_prev = np.zeros((B, 3))
+        self.obs_vel_est = np.zeros((3, M, B))
+        self.u_prev = np.zeros((3, B))
         self.metrics = BatchMetrics(
             B,
             self.steps,
@@ -765,19 +975,34 @@ class _Batch:
             M,
         )
 
+    @property
+    def rows(self) -> int:
+        return self.q_true.shape[-1]
+
+    def keep(self, rows):
+        """Keep only the runs ``rows`` (an index array into the current rows), in that order."""
+        for name in self.PER_RUN:
+            setattr(self, name, getattr(self, name)[..., rows])
+        if self.obs_prev is not None:
+            self.obs_prev = self.obs_prev[..., rows]
+        self.scenarios = [self.scenarios[i] for i in rows.tolist()]
+        self.ekf.keep(rows)
+        self.streams.keep(rows)
+        self.metrics.keep(rows)
+
     # ---- pieces of one tick ----------------------------------------------------
     def _obstacles_at(self, t):
-        """Obstacle centres at t (Simulation's scripted motion) and the tracker's
-        smoothed, capped velocity estimate."""
+        """Obstacle centres at t (Simulation's scripted motion), (3, M, B); for
+        ``safe``, also the tracker's smoothed, capped velocity estimate."""
         p = self.obs_start + self.obs_vel * t
         if self.has_waypoints:
-            p = np.where((self.wp_n > 0)[..., None], _waypoint_positions(t, self.wp_t, self.wp_p, self.wp_n), p)
-        if self.obs_prev is not None:
+            p = np.where(self.wp_n > 0, _waypoint_positions(t, self.wp_t, self.wp_p, self.wp_n), p)
+        if self.planner == "safe" and self.obs_prev is not None:
             raw = (p - self.obs_prev) / self.dt
-            speed = np.linalg.norm(raw, axis=-1)
+            speed = _norm(raw)
             raw = np.where(
-                (speed > _OBSTACLE_SPEED_CAP)[..., None],
-                raw * (_OBSTACLE_SPEED_CAP / np.where(speed > 0, speed, 1.0))[..., None],
+                speed > _OBSTACLE_SPEED_CAP,
+                raw * (_OBSTACLE_SPEED_CAP / np.where(speed > 0, speed, 1.0)),
                 raw,
             )
             a = _OBSTACLE_VELOCITY_SMOOTHING
@@ -786,117 +1011,111 @@ class _Batch:
         return p
 
     def _target_at(self, t):
-        pos = self.target_fixed.copy()
-        vel = np.zeros((self.B, 3))
+        """Target position and velocity (3, B) at t."""
         circ = self.target_kind == 2
-        if circ.any():
-            w = self.circle_w[circ]
-            ct, st = np.cos(w * t), np.sin(w * t)
-            r = self.circle_r[circ]
-            pos[circ] = self.circle_c[circ] + r[:, None] * np.stack([ct, st, np.zeros_like(ct)], axis=-1)
-            vel[circ] = (r * w)[:, None] * np.stack([-st, ct, np.zeros_like(ct)], axis=-1)
+        if not circ.any():
+            return self.target_fixed, np.zeros_like(self.target_fixed)
+        pos = self.target_fixed.copy()
+        vel = np.zeros_like(pos)
+        w = self.circle_w[circ]
+        ct, st = np.cos(w * t), np.sin(w * t)
+        r = self.circle_r[circ]
+        pos[:, circ] = self.circle_c[:, circ] + r * np.stack([ct, st, np.zeros_like(ct)])
+        vel[:, circ] = (r * w) * np.stack([-st, ct, np.zeros_like(ct)])
         return pos, vel
 
-    def _gate(self, q_est, P):
+    def _gate(self, J_tip, P):
         """Simulation's convergence gate: tip std from P under sigma_gate, at least
-        _MIN_UPDATES updates, windowed NIS under _NIS_GATE. Also returns J_tip."""
-        J_tip = jacobian_b(q_est, 1.0, self.d)
-        tip_cov = J_tip @ P @ _T(J_tip)
-        tip_ok = _largest_eigenvalue_below(tip_cov, self.sigma_gate * self.sigma_gate)
+        _MIN_UPDATES updates, windowed NIS under _NIS_GATE. Also returns J P J^T."""
+        tip_cov = _mmT(_mm(J_tip, P), J_tip)
+        tip_ok = _all_below(tip_cov, self.sigma_gate * self.sigma_gate)
         wnis = self.ekf.windowed_nis()
         with np.errstate(invalid="ignore"):
             ok = tip_ok & (self.sigma_gate > 0.0) & (self.ekf.updates >= _MIN_UPDATES) & (wnis < _NIS_GATE)
-        return ok, J_tip
+        return ok, tip_cov
 
-    def _plan_paper(self, q, target, centres, J_tip):
-        """Eq. (29) as plan_paper evaluates it; returns u (B, 3) and the mask of runs
+    def _plan_paper(self, q, p_tip, target, centres, J_tip):
+        """Eq. (29) as plan_paper evaluates it; returns u (3, B) and the mask of runs
         whose plain inverse failed."""
-        d = self.d
-        p_tip = position_b(q, 1.0, d)
-        v_att = -self.c[:, None] * (p_tip - target)
+        sd, td = self.sd, self.td
+        v_att = -self.c * (p_tip - target)
         u, bad = _solve(J_tip, v_att)
         if self.M:
-            pts = positions_along(q, self.psp, d)  # (B, n, 3)
-            dist = np.linalg.norm(pts[:, :, None, :] - centres[:, None, :, :], axis=-1)  # (B, n, M)
-            flat = np.argmin(dist.reshape(self.B, -1), axis=1)
-            i, j = np.divmod(flat, self.M)
-            rows = np.arange(self.B)
-            rho = dist[rows, i, j]
+            pts = point(q, sd, td, self.psp)  # (3, n, B)
+            dist = _norm(pts[:, :, None, :] - centres[:, None, :, :])  # (n, M, B)
+            # the first smallest, in plan_paper's (PSP, obstacle) order
+            rho, flat = _first_min(dist.reshape(-1, dist.shape[-1]))
+            best_i, best_j = np.divmod(flat, self.M)
             push = (rho > 0.0) & (rho < self.rho0)
             if push.any():
-                r = np.where(push, rho, 1.0)
-                direction = (pts[rows, i] - centres[rows, j]) / r[:, None]
-                gain = self.eta * (1.0 / r - 1.0 / self.rho0) / (r * r)
-                v_rep = gain[:, None] * direction
                 idx = np.flatnonzero(push)
-                du, bad_rep = _solve(jacobian_b(q[idx], self.psp[idx, i[idx]], d[idx]), v_rep[idx])
-                u[idx] = u[idx] + du
+                i, j, r = best_i[idx], best_j[idx], rho[idx]
+                direction = (pts[:, i, idx] - centres[:, j, idx]) / r
+                gain = self.eta[idx] * (1.0 / r - 1.0 / self.rho0[idx]) / (r * r)
+                _, J_a = point_and_jacobian(q[:, idx], sd[idx], td[idx], self.psp[i, idx])
+                du, bad_rep = _solve(J_a, gain * direction)
+                u[:, idx] += du
                 bad[idx] |= bad_rep
         return u, bad
 
-    def _plan_safe(self, q, P, target, target_vel, centres, J_tip, converged):
+    def _plan_safe(self, q, P, p_tip, target, target_vel, centres, J_tip, tip_cov, converged):
         """The safe planner: u = 0 while not converged; the vectorised nominal
         (DLS tip servo, speed-limited) where no obstacle is within the screen's
         reach and it is inside the speed/length box; plan_safe itself elsewhere.
         Returns u, hold mask, failure mask."""
-        B = self.B
-        scs = self.scenarios
-        u = np.zeros((B, 3))
+        B = self.rows
+        u = np.zeros((3, B))
         bad = np.zeros(B, dtype=bool)
         hold = ~converged
         if not converged.any():
             return u, hold, bad
-        d = self.d
-        p_tip = position_b(q, 1.0, d)
-        v_att = -self.c[:, None] * (p_tip - target) + target_vel
-        damping = np.array([s.safety.damping for s in scs])
-        lam = damping * np.sqrt(np.sum(J_tip * J_tip, axis=(1, 2)) / 3.0)
-        A = J_tip @ _T(J_tip) + (lam * lam)[:, None, None] * _EYE3
+        sd, td = self.sd, self.td
+        v_att = -self.c * (p_tip - target) + target_vel
+        lam = self.damping * np.sqrt(np.sum(J_tip * J_tip, axis=(0, 1)) / 3.0)
+        A = _mmT(J_tip, J_tip)
+        lam2 = lam * lam
+        for i in range(3):
+            A[i, i] += lam2
         y, _ = _solve(A, v_att)
-        u_nom = np.einsum("bji,bj->bi", J_tip, y)
-        peak = np.max(np.abs(u_nom), axis=1)
+        u_nom = np.einsum("jib,jb->ib", J_tip, y)
+        peak = _max_abs(u_nom)
         scale = np.where((peak <= self.speed_max) | (peak == 0.0), 1.0, self.speed_max / np.where(peak > 0, peak, 1.0))
-        u_nom = np.where((scale == 1.0)[:, None], u_nom, u_nom * scale[:, None])
-        v = self.speed_max[:, None]
-        lo = np.clip((self.q_min[:, None] - q) / self.dt, -v, v)
-        hi = np.clip((self.q_max[:, None] - q) / self.dt, -v, v)
+        u_nom = np.where(scale == 1.0, u_nom, u_nom * scale)
+        v = self.speed_max
+        lo = np.clip((self.q_min - q) / self.dt, -v, v)
+        hi = np.clip((self.q_max - q) / self.dt, -v, v)
         lo = np.minimum(lo, hi)
-        in_box = np.all((u_nom >= lo) & (u_nom <= hi), axis=1)
+        in_box = np.all((u_nom >= lo) & (u_nom <= hi), axis=0)
         near = np.zeros(B, dtype=bool)
         if self.M:
-            screen = positions_along(q, _SAFE_SCREEN_XI, d)  # (B, 5, 3)
+            screen = point(q, sd, td, np.array(_SAFE_SCREEN_XI)[:, None])  # (3, 5, B)
             gap = (
-                np.linalg.norm(screen[:, :, None, :] - centres[:, None, :, :], axis=-1)
-                - self.body_radius[:, None, None]
-                - self.obs_radius[:, None, :]
-            )  # (B, 5, M)
-            speeds = np.sqrt(np.einsum("bmi,bmi->bm", self.obs_vel_est, self.obs_vel_est))
-            k_unc = np.array([s.safety.uncertainty_k for s in scs])
-            unc = k_unc * np.sqrt(np.maximum(np.einsum("bii->b", J_tip @ P @ _T(J_tip)), 0.0))
-            act = np.array([s.safety.activation + s.safety.margin for s in scs])
-            look = np.array([s.safety.lookahead for s in scs])
-            reach = act[:, None] + unc[:, None] + speeds * look[:, None]
-            near = np.any(
-                np.min(gap, axis=1) - np.sum(q, axis=1)[:, None] / 24.0 < np.maximum(reach, self.rho0[:, None]), axis=1
-            )
+                _norm(screen[:, :, None, :] - centres[:, None, :, :]) - self.body_radius - self.obs_radius[None]
+            )  # (5, M, B)
+            speeds = _norm(self.obs_vel_est)  # (M, B)
+            unc = self.k_unc * np.sqrt(np.maximum(tip_cov[0, 0] + tip_cov[1, 1] + tip_cov[2, 2], 0.0))
+            reach = self.reach_base + unc + speeds * self.lookahead
+            length = (q[0] + q[1] + q[2]) / 24.0
+            near = np.any(np.min(gap, axis=0) - length < np.maximum(reach, self.rho0), axis=0)
         fast = converged & ~near & in_box
-        u[fast] = u_nom[fast]
+        u[:, fast] = u_nom[:, fast]
+        scs = self.scenarios
         for b in np.flatnonzero(converged & ~fast & (self.k < self.steps)).tolist():
             sc = scs[b]
             obstacles = [
                 ObstacleState(
-                    position=centres[b, m].copy(),
-                    velocity=self.obs_vel_est[b, m].copy(),
-                    radius=float(self.obs_radius[b, m]),
+                    position=centres[:, m, b].copy(),
+                    velocity=self.obs_vel_est[:, m, b].copy(),
+                    radius=float(self.obs_radius[m, b]),
                 )
                 for m in range(self.M)
             ]
             try:
                 plan = plan_safe(
-                    q[b].copy(),
-                    P[b].copy(),
-                    target[b].copy(),
-                    target_vel[b].copy(),
+                    q[:, b].copy(),
+                    P[:, :, b].copy(),
+                    target[:, b].copy(),
+                    target_vel[:, b].copy(),
                     obstacles,
                     sc.robot,
                     sc.field,
@@ -907,75 +1126,89 @@ class _Batch:
                 ub = np.asarray(plan.u, dtype=float)
                 if not np.all(np.isfinite(ub)):
                     raise FloatingPointError("planner returned a non-finite command")
-                u[b] = ub
+                u[:, b] = ub
                 hold[b] = str(plan.status).startswith("hold")
             except (np.linalg.LinAlgError, FloatingPointError, ValueError):
                 bad[b] = True
         return u, hold, bad
 
+    def _clearance(self, centres):
+        """The truth clearance of every run (smallest over the obstacles) and where
+        on the backbone it is, (B,) each."""
+        xi_c, dist = closest_points(self.q_true, centres, self.sd, self.td)
+        h = dist - self.body_radius - self.obs_radius  # (M, B)
+        clearance, j = _first_min(h)
+        xi = xi_c[0] if self.M == 1 else np.take_along_axis(xi_c, j[None], 0)[0]
+        return clearance, xi
+
     def step(self):
         """One tick of every run (Simulation.step's order)."""
-        B, dt = self.B, self.dt
+        B, dt = self.rows, self.dt
+        sd, td = self.sd, self.td
         t = self.k * dt
         col = self.streams.tick()
-        centres = self._obstacles_at(t) if self.M else np.zeros((B, 0, 3))
+        centres = self._obstacles_at(t) if self.M else None
         target, target_vel = self._target_at(t)
 
         # 1. the tip tracker
-        tip_true = position_b(self.q_true, 1.0, self.d)
-        measured = ~((self.dropout > 0.0) & (self.streams.uniforms(col) < self.dropout))
-        z = tip_true + self.sigma[:, None] * self.streams.sensor_normals(measured)
+        tip_true = point(self.q_true, sd, td)
+        if self.any_dropout:
+            measured = ~(self.streams.use_dropout & (self.streams.uniforms(col) < self.dropout))
+            every = bool(measured.all())
+        else:
+            measured, every = np.ones(B, dtype=bool), True
+        z = tip_true + self.sigma * self.streams.sensor_normals(measured, every)
 
         # 2. the EKF
         self.ekf.step(self.u_prev, z, measured)
-        q_est, P = self.ekf.x.copy(), self.ekf.P.copy()
-        converged, J_tip = self._gate(q_est, P)
+        q_est, P = self.ekf.x, self.ekf.P
+        p_est, J_tip = point_and_jacobian(q_est, sd, td)
+        converged, tip_cov = self._gate(J_tip, P)
 
         # 3. the planner
         hold = np.zeros(B, dtype=bool)
         if self.planner == "none":
-            u_planned, bad = np.zeros((B, 3)), np.zeros(B, dtype=bool)
+            u_planned, bad = np.zeros((3, B)), np.zeros(B, dtype=bool)
         elif self.planner == "paper":
             with np.errstate(all="ignore"):
-                u_planned, bad = self._plan_paper(q_est, target, centres, J_tip)
+                u_planned, bad = self._plan_paper(q_est, p_est, target, centres, J_tip)
         else:
-            u_planned, hold, bad = self._plan_safe(q_est, P, target, target_vel, centres, J_tip, converged)
-        bad |= ~_all_finite(u_planned, 1)
-        u_planned = np.where(bad[:, None], 0.0, u_planned)
+            u_planned, hold, bad = self._plan_safe(
+                q_est, P, p_est, target, target_vel, centres, J_tip, tip_cov, converged
+            )
+        if self.planner != "none":
+            bad |= ~_finite(u_planned)
+            u_planned = np.where(bad, 0.0, u_planned)
 
         # 4. motors and the truth
-        v = self.speed_max[:, None]
-        u = np.clip(u_planned, -v, v)
-        saturated = np.any(u != u_planned, axis=1)
+        if self.planner == "none":
+            u, saturated = u_planned, np.zeros(B, dtype=bool)
+        else:
+            v = self.speed_max
+            u = np.clip(u_planned, -v, v)
+            saturated = np.any(u != u_planned, axis=0)
         q_next = self.q_true + dt * u
-        if self.streams.use_process.size:
+        if self.any_process:
             q_next = np.where(
-                (self.process_sigma > 0.0)[:, None],
-                q_next + self.process_sigma[:, None] * self.streams.process_normals(col),
+                self.process_sigma > 0.0,
+                q_next + self.process_sigma * self.streams.process_normals(col),
                 q_next,
             )
-        q_next = np.clip(q_next, self.q_min[:, None], self.q_max[:, None])
+        q_next = np.clip(q_next, self.q_min, self.q_max)
 
         # metrics of this tick, on the truth at t
         if self.M:
-            xi_c, dist = closest_points_b(self.q_true, centres, self.d)
-            h = dist - self.body_radius[:, None] - self.obs_radius
-            j = np.argmin(h, axis=1)
-            rows = np.arange(B)
-            clearance, clearance_xi = h[rows, j], xi_c[rows, j]
+            clearance, clearance_xi = self._clearance(centres)
         else:
             clearance, clearance_xi = np.full(B, np.inf), np.full(B, np.nan)
         err = q_est - self.q_true
         w, singular = _solve(P, err)
-        nees = np.where(singular, np.inf, np.einsum("bi,bi->b", err, w))
-        nonfinite = bad | ~(
-            _all_finite(self.q_true, 1) & _all_finite(q_est, 1) & _all_finite(P, (1, 2)) & _all_finite(u, 1)
-        )
+        nees = np.where(singular, np.inf, _dot(err, w))
+        nonfinite = bad | ~(_finite(self.q_true) & _finite(q_est) & _finite(P) & _finite(u))
         self.metrics.add(
-            tip_true=tip_true,
-            tip_est=position_b(q_est, 1.0, self.d),
-            target=target,
-            q_err_max=np.max(np.abs(err), axis=1),
+            tip_est_error=_norm(p_est - tip_true),
+            tip_error=_norm(tip_true - target),
+            q_err_max=_max_abs(err),
             clearance=clearance,
             clearance_xi=clearance_xi,
             nees=nees,
@@ -1002,20 +1235,24 @@ def run_batch(scenarios: Sequence[Scenario], progress=None) -> List[dict]:
     ValueError for scenarios that cannot share a batch."""
     batch = _Batch(scenarios)
     results: List[dict] = [None] * batch.B  # type: ignore[list-item]
-    ends: Dict[int, List[int]] = {}
-    for b, n in enumerate(batch.steps.tolist()):
-        ends.setdefault(n, []).append(b)
+    all_steps = batch.steps.copy()
+    finished = 0  # finished runs still in the arrays
     start = time.perf_counter()
-    for _ in range(int(batch.steps.max())):
+    for _ in range(int(all_steps.max())):
         batch.step()
-        for b in ends.get(batch.k, ()):
-            results[b] = batch.metrics.summary(b, batch.scenarios[b])
+        ending = np.flatnonzero(batch.steps == batch.k)
+        for row in ending.tolist():
+            results[int(batch.ids[row])] = batch.metrics.summary(row, batch.scenarios[row])
+        finished += ending.size
+        if finished and finished >= COMPACT_SHARE * batch.rows and finished < batch.rows:
+            batch.keep(np.flatnonzero(batch.steps > batch.k))
+            finished = 0
         if progress is not None:
             progress(batch.k)
     wall = time.perf_counter() - start
-    total = max(int(batch.steps.sum()), 1)
+    total = max(int(all_steps.sum()), 1)
     for b, res in enumerate(results):
-        share = wall * int(batch.steps[b]) / total
+        share = wall * int(all_steps[b]) / total
         res["wall_s"] = float(share)
         res["steps_per_s"] = json_safe(res["steps"] / share) if share > 0 else None
     return results
@@ -1037,13 +1274,13 @@ class OnlineSummary:
 
     def add(self, tick) -> None:
         """Count one tick."""
-        row = lambda v: np.asarray(v, dtype=float).reshape(1, -1)  # noqa: E731
         one = lambda v: np.array([v])  # noqa: E731
         finite = all(np.all(np.isfinite(a)) for a in (tick.q_true, tick.q_est, tick.P, tick.u, tick.u_planned))
+        tip_true = np.asarray(tick.tip_true, dtype=float)
+        target = tip_true if tick.target is None else np.asarray(tick.target, dtype=float)
         self._metrics.add(
-            tip_true=row(tick.tip_true),
-            tip_est=row(tick.tip_est),
-            target=row(tick.target),
+            tip_est_error=one(float(np.linalg.norm(np.asarray(tick.tip_est, dtype=float) - tip_true))),
+            tip_error=one(float(np.linalg.norm(tip_true - target))),
             q_err_max=one(float(np.max(np.abs(np.asarray(tick.q_est) - np.asarray(tick.q_true))))),
             clearance=one(math.inf if tick.clearance_true is None else tick.clearance_true),
             clearance_xi=one(math.nan if tick.clearance_xi is None else tick.clearance_xi),
