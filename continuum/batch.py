@@ -11,8 +11,8 @@ arrays as they accumulate.
 
 Layout: the run axis is the *last* axis of every array (a vector of B runs is
 (3, B), a matrix (3, 3, B)), so each component is one contiguous (B,) array
-and the 3x3 algebra is written in closed form on components (adjugate
-inverses, einsum products) instead of stacks of tiny matrices.
+and the 3x3 algebra is written in closed form on components (adjugate inverses,
+products as fixed-order sums of elementwise products) instead of stacks of tiny matrices.
 
 Each run follows :class:`continuum.simulation.Simulation` tick by tick:
 
@@ -193,65 +193,67 @@ def point_and_jacobian(q, sd, td, xi=None):
     return p, J
 
 
-def uniform_points(q, n: int, sd, td):
-    """Backbone points at xi = k/(n-1), k = 0..n-1, for each run: x, y, z (B, n) each.
-
-    On the arc, p(xi) = (a1 s1 (1 - cos xi th)/th^2, b1 s1 (1 - cos xi th)/th^2,
-    s1 sin(xi th)/th) with (a1, b1, s1) the bend coordinates at xi = 1 and
-    th = sqrt(a1^2 + b1^2). With h = th / (2 (n-1)), S_k = sin(k h)/th and
-    C_k = cos(k h): 1 - cos(xi_k th) = 2 th^2 S_k^2 and sin(xi_k th) = 2 th S_k C_k,
-    so p_k = (2 a1 s1 S_k^2, 2 b1 s1 S_k^2, 2 s1 S_k C_k); C_k + i th S_k = w^k
-    with w = exp(i h), the powers by a cumulative product: two trigonometric
-    calls per run instead of two per point, rounding growing like k eps. (The
-    imaginary part of a product of small rotations keeps its relative
-    accuracy, so S_k = Im(w^k)/th is accurate near straight; at th = 0 it is
-    k / (2 (n-1)).)"""
-    a1, b1, s1 = _abs(q, sd, td)
-    th = np.sqrt(a1 * a1 + b1 * b1)
-    m = 2 * (n - 1)
-    h = th / m
-    B = q.shape[-1]
-    powers = np.empty((B, n), dtype=complex)
-    powers[:, 0] = 1.0
-    powers[:, 1:] = (np.cos(h) + 1j * np.sin(h))[:, None]
-    np.cumprod(powers, axis=1, out=powers)
-    straight = th == 0.0
-    S = powers.imag / np.where(straight, 1.0, th)[:, None]
-    if straight.any():
-        S[straight] = np.arange(n) / m
-    lateral = 2.0 * s1[:, None] * S * S
-    return a1[:, None] * lateral, b1[:, None] * lateral, 2.0 * s1[:, None] * S * powers.real
+def _sample_d2(a1, b1, s1, th, th_safe, k, m, cx, cy, cz):
+    """Squared distance from (cx, cy, cz) to backbone sample k (B,) of
+    xi = k / m for each run: with h = th / (2 m), S_k = sin(k h) / th (k / (2 m)
+    when straight) and C_k = cos(k h), the sample is (2 a1 s1 S_k^2,
+    2 b1 s1 S_k^2, 2 s1 S_k C_k) (1 - cos(xi th) = 2 th^2 S_k^2, sin(xi th) =
+    2 th S_k C_k: no cancellation near straight)."""
+    angle = k * (th / (2 * m))
+    S = np.where(th > 0.0, np.sin(angle) / th_safe, k / (2 * m))
+    lateral = 2.0 * s1 * S * S
+    dx = a1 * lateral - cx
+    dy = b1 * lateral - cy
+    dz = 2.0 * s1 * S * np.cos(angle) - cz
+    return dx * dx + dy * dy + dz * dz
 
 
 def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
     """continuum.geometry.closest_points for each run: centres (3, M, B) ->
-    (xi* (M, B), distance (M, B)): the best of ``samples`` backbone samples,
-    refined by a parabola through its neighbours and kept where no worse."""
+    (xi* (M, B), distance (M, B)): the best of ``samples`` backbone samples
+    xi_k = k / (samples - 1), refined by a parabola through its neighbours and
+    kept where no worse.
+
+    The best sample is found without evaluating all of them: along the arc
+    (bend angle th, arc length s1, bending direction (a1, b1) / th) the squared
+    distance to a point c is const - 2 R rho cos(xi th - x*) with
+    x* = atan2(c_z th, s1 - a1 c_x - b1 c_y) (on the straight arm, xi* = c_z / s1),
+    so the nearest sample is one of the two around x* / th or an end of the
+    arm (when x* is outside [0, th]): those four are compared (the first
+    smallest, as argmin over all samples), then the parabola's three."""
     M, B = centres.shape[1], centres.shape[2]
-    xi = np.linspace(0.0, 1.0, samples)
-    h = xi[1] - xi[0]
-    px, py, pz = uniform_points(q, samples, sd, td)  # (B, N) each
-    rows = np.arange(B) * samples
+    m = samples - 1
+    h = 1.0 / m
+    a1, b1, s1 = _abs(q, sd, td)
+    th = np.sqrt(a1 * a1 + b1 * b1)
+    bent = th > 0.0
+    th_safe = np.where(bent, th, 1.0)
     xi_out = np.empty((M, B))
     dist_out = np.empty((M, B))
     for j in range(M):
-        cx, cy, cz = centres[0, j][:, None], centres[1, j][:, None], centres[2, j][:, None]
-        dx, dy, dz = px - cx, py - cy, pz - cz
-        d2 = dx * dx + dy * dy + dz * dz  # (B, N)
-        k = np.argmin(d2, axis=1)
-        km = np.clip(k, 1, samples - 2)
-        flat = d2.ravel()
-        y0, y1, y2 = flat[rows + km - 1], flat[rows + km], flat[rows + km + 1]
+        cx, cy, cz = centres[0, j], centres[1, j], centres[2, j]
+        arc = (a1, b1, s1, th, th_safe)
+        c = (cx, cy, cz)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_star = np.arctan2(cz * th, s1 - (a1 * cx + b1 * cy))
+            xi_c = np.where(bent, x_star / th_safe, cz / s1)
+        kf = np.floor(np.nan_to_num(np.clip(xi_c, 0.0, 1.0)) * m).astype(int)
+        kf = np.minimum(kf, m - 1)
+        cand = (np.zeros(B, dtype=int), kf, kf + 1, np.full(B, m))
+        d2_best, which = _first_min(np.stack([_sample_d2(*arc, k, m, *c) for k in cand]))
+        k = np.choose(which, cand)
+        km = np.clip(k, 1, m - 1)
+        y0, y1, y2 = (_sample_d2(*arc, km + i, m, *c) for i in (-1, 0, 1))
         denom = y0 - 2.0 * y1 + y2
         with np.errstate(divide="ignore", invalid="ignore"):
             offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
-        xi_star = np.clip(xi[km] + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
+        xi_star = np.clip(km * h + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
         p_star = point(q, sd, td, xi_star)
-        ex, ey, ez = p_star[0] - centres[0, j], p_star[1] - centres[1, j], p_star[2] - centres[2, j]
+        ex, ey, ez = p_star[0] - cx, p_star[1] - cy, p_star[2] - cz
         dist_star = np.sqrt(ex * ex + ey * ey + ez * ez)
-        dist_k = np.sqrt(flat[rows + k])
+        dist_k = np.sqrt(d2_best)
         better = dist_star <= dist_k
-        xi_out[j] = np.where(better, xi_star, xi[k])
+        xi_out[j] = np.where(better, xi_star, k * h)
         dist_out[j] = np.where(better, dist_star, dist_k)
     return xi_out, dist_out
 
@@ -260,19 +262,27 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
 # 3x3 algebra on components, the run axis last
 
 
-def _mm(A, B):
-    """A B per run, (3, 3, B)."""
-    return np.einsum("ijb,jkb->ikb", A, B)
+# Products are written as sums of elementwise products in a fixed order (not
+# einsum, whose rounding depends on the batch size): a run's numbers do not
+# depend on which runs share its batch.
 
 
-def _mmT(A, B):
-    """A B^T per run, (3, 3, B)."""
-    return np.einsum("ijb,kjb->ikb", A, B)
+def _mm(A, C):
+    """A C per run, (3, 3, B)."""
+    out = A[:, 0, None] * C[0]
+    out += A[:, 1, None] * C[1]
+    out += A[:, 2, None] * C[2]
+    return out
+
+
+def _mmT(A, C):
+    """A C^T per run, (3, 3, B)."""
+    return _mm(A, C.swapaxes(0, 1))
 
 
 def _mv(A, v):
     """A v per run, (3, B)."""
-    return np.einsum("ijb,jb->ib", A, v)
+    return A[:, 0] * v[0] + A[:, 1] * v[1] + A[:, 2] * v[2]
 
 
 def _dot(u, v):
@@ -341,15 +351,6 @@ def _finite(a):
     return np.isfinite(a.reshape(-1, a.shape[-1])).all(axis=0)
 
 
-def _eye_minus(A):
-    """I - A per run."""
-    out = -A
-    out[0, 0] += 1.0
-    out[1, 1] += 1.0
-    out[2, 2] += 1.0
-    return out
-
-
 # --------------------------------------------------------------------------
 # the batched EKF
 
@@ -384,10 +385,10 @@ class BatchEKF:
     )
 
     def __init__(self, x0, P0, Q, R, dt: float, sd, td, iterations):
-        self.x = np.array(x0, dtype=float)
-        self.P = np.array(P0, dtype=float)
-        self.Q = np.asarray(Q, dtype=float)
-        self.R = np.asarray(R, dtype=float)
+        self.x = np.array(x0, dtype=float, order="C")
+        self.P = np.array(P0, dtype=float, order="C")
+        self.Q = np.ascontiguousarray(Q, dtype=float)
+        self.R = np.ascontiguousarray(R, dtype=float)
         self.dt = float(dt)
         self.sd = np.asarray(sd, dtype=float)
         self.td = np.asarray(td, dtype=float)
@@ -417,15 +418,17 @@ class BatchEKF:
     @staticmethod
     def _pass(x_prior, P_prior, z, H, hx, R):
         """One filterpy update from the prior with the measurement predicted as
-        hx at the prior and Jacobian H; returns x, P, S^-1 and the mask of a
-        singular S."""
+        hx at the prior and Jacobian H; returns x, P, S, S^-1 and the mask of a
+        singular S. The Joseph form (I - K H) P (I - K H)^T + K R K^T is
+        evaluated expanded, P - K (P H^T)^T - (P H^T) K^T + K S K^T (the same
+        matrix for any K, three products instead of five)."""
         PHT = _mmT(P_prior, H)
         S = _mm(H, PHT) + R
         S_inv, singular = _inv(S)
         K = _mm(PHT, S_inv)
         x = x_prior + _mv(K, z - hx)
-        I_KH = _eye_minus(_mm(K, H))
-        P = _mmT(_mm(I_KH, P_prior), I_KH) + _mmT(_mm(K, R), K)
+        KPH = _mmT(K, PHT)
+        P = P_prior - KPH - KPH.swapaxes(0, 1) + _mmT(_mm(K, S), K)
         return x, P, S, S_inv, singular
 
     def step(self, u, z, measured):
@@ -766,7 +769,26 @@ def _mean(total, count):
 
 def _stack(scenarios, get):
     """One number (or tuple) per run: (B,) or (n, B)."""
-    return np.array([get(sc) for sc in scenarios], dtype=float).T
+    return np.ascontiguousarray(np.array([get(sc) for sc in scenarios], dtype=float).T)
+
+
+def _covariances(scenarios, name: str):
+    """as_covariance of each run's estimator.<name>, (B, 3, 3), checked once per
+    distinct value."""
+    seen: dict = {}
+    out = []
+    for sc in scenarios:
+        value = getattr(sc.estimator, name)
+        try:
+            key = (type(value), value)
+            hash(key)
+        except TypeError:  # an unhashable value (an array): no caching
+            out.append(as_covariance(value, name))
+            continue
+        if key not in seen:
+            seen[key] = as_covariance(value, name)
+        out.append(seen[key])
+    return np.array(out, dtype=float).reshape(len(out), 3, 3)
 
 
 def _targets(scenarios, tip0):
@@ -936,16 +958,14 @@ class _Batch:
         self.any_dropout = bool(np.any(self.dropout > 0.0))
         self.any_process = bool(np.any(self.process_sigma > 0.0))
         self.streams = _Streams([s.seed for s in scenarios], self.dropout, self.process_sigma)
-        P0 = np.array([as_covariance(s.estimator.P0, "P0") for s in scenarios])  # (B, 3, 3)
+        P0 = _covariances(scenarios, "P0")  # (B, 3, 3)
         x0 = np.empty((3, B))
         for b, s in enumerate(scenarios):
             if isinstance(s.estimator.x0, str):
                 x0[:, b] = np.random.default_rng(self.streams.init[b]).multivariate_normal(self.q_true[:, b], P0[b])
             else:
                 x0[:, b] = s.estimator.x0
-        cov = lambda name: np.array(  # noqa: E731
-            [as_covariance(getattr(s.estimator, name), name) for s in scenarios]
-        ).transpose(1, 2, 0)
+        cov = lambda name: _covariances(scenarios, name).transpose(1, 2, 0)  # noqa: E731
         self.ekf = BatchEKF(
             x0,
             P0.transpose(1, 2, 0),
@@ -1077,7 +1097,7 @@ class _Batch:
         for i in range(3):
             A[i, i] += lam2
         y, _ = _solve(A, v_att)
-        u_nom = np.einsum("jib,jb->ib", J_tip, y)
+        u_nom = J_tip[0] * y[0] + J_tip[1] * y[1] + J_tip[2] * y[2]  # J^T y
         peak = _max_abs(u_nom)
         scale = np.where((peak <= self.speed_max) | (peak == 0.0), 1.0, self.speed_max / np.where(peak > 0, peak, 1.0))
         u_nom = np.where(scale == 1.0, u_nom, u_nom * scale)

@@ -170,3 +170,21 @@ def test_cli_run_json_without_out_is_the_online_summary(capsys):
     sc = scenarios.with_overrides(scenarios.load_scenario("obstacle-tip"), "obstacle-tip", seed=4,
                                   planner="paper", duration=3.0)
     assert_same_metrics(got, reference(sc))
+
+
+def test_a_run_does_not_depend_on_its_batch():
+    """A run's metrics are the same bits alone and in a batch of runs of other
+    lengths (finished runs are dropped from the arrays as the batch goes on)."""
+    from continuum import crossings
+
+    pool = crossings.random_crossings(3, n=6, planner="paper")
+    runs = [dataclasses.replace(pool[i % len(pool)], seed=i, duration=0.5 + 0.25 * i,
+                                sensor=dataclasses.replace(pool[0].sensor, dropout=0.2 * (i % 2)))
+            for i in range(12)]
+    together = run_batch(runs)
+    assert [g["steps"] for g in together] == [20 + 10 * i for i in range(12)]
+    for g, sc in zip(together, runs, strict=True):
+        (alone,) = run_batch([sc])
+        assert {k: v for k, v in g.items() if k not in TIMING_KEYS} == {
+            k: v for k, v in alone.items() if k not in TIMING_KEYS
+        }
