@@ -96,7 +96,7 @@ _INT_KEYS = {
 }
 _STR_KEYS = {"scenario", "planner"}
 #: Largest chunk of runs one batch advances.
-MAX_CHUNK = 512
+MAX_CHUNK = 4096
 #: Seconds between progress lines when stderr is not a terminal.
 PROGRESS_EVERY_S = 5.0
 PROGRESS_TTY_EVERY_S = 0.2

@@ -1,6 +1,6 @@
 """Robot-steps per second of the batched sweep engine against a loop of Simulation.step().
 
-    .venv/bin/python scripts/bench_sweep.py [--batch 100,1000] [--planners none,paper,safe]
+    .venv/bin/python scripts/bench_sweep.py [--batch 1000,4000] [--planners none,paper,safe]
                                             [--safe-batch 100] [--loop-runs 3] [--workers 2]
 
 The runs are obstacle crossings (continuum.crossings, feasible ones, crossing
@@ -14,14 +14,16 @@ size B it measures, in this process:
 
 and, with ``--workers N``, the same B runs as a sweep on N processes (chunks of
 B / N runs, the local backend). Prints one Markdown table: batch size, planner,
-engine, robot-steps/s, ratio to the loop. Not a test: the numbers depend on the
-machine and its load.
+engine, workers, robot-steps/s, ratio to the loop, and the load average before
+and after (the machine's other work slows every number down). Not a test: the
+numbers depend on the machine and its load.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 
 from continuum import crossings, sweep
@@ -66,7 +68,7 @@ def workers_rate(runs, workers: int) -> float:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--batch", default="100,1000", help="batch sizes for none and paper")
+    p.add_argument("--batch", default="1000,4000", help="batch sizes for none and paper")
     p.add_argument("--safe-batch", default="100", help="batch sizes for safe")
     p.add_argument("--planners", default="none,paper,safe")
     p.add_argument("--loop-runs", type=int, default=3)
@@ -74,23 +76,27 @@ def main():
     a = p.parse_args()
     pool = crossings.random_crossings(0, n=N_CROSSINGS, feasible_only=True)
     rows = []
+    load_before = os.getloadavg()
     for planner in a.planners.split(","):
         sizes = [int(s) for s in (a.safe_batch if planner == "safe" else a.batch).split(",")]
         loop = loop_rate(crossing_runs(a.loop_runs, planner, pool))
-        rows.append(("-", planner, "loop of Simulation.step()", loop, 1.0))
+        rows.append((a.loop_runs, planner, "loop of Simulation.step()", 1, loop, 1.0))
         for B in sizes:
             runs = crossing_runs(B, planner, pool)
             rate = batch_rate(runs)
-            rows.append((B, planner, "batched, 1 process", rate, rate / loop))
+            rows.append((B, planner, "batched", 1, rate, rate / loop))
             if a.workers > 1:
                 rate_w = workers_rate(runs, a.workers)
-                rows.append((B, planner, f"batched, --workers {a.workers}", rate_w, rate_w / loop))
-            print(f"  ... {planner} B={B}: " + ", ".join(f"{e} {r:,.0f}/s" for bb, pl, e, r, _ in rows
-                                                      if pl == planner and bb in (B, "-")), flush=True)
-    print("| batch size | planner | engine | robot-steps/s | ratio to the loop |")
-    print("|---:|---|---|---:|---:|")
-    for B, planner, engine, rate, ratio in rows:
-        print(f"| {B} | {planner} | {engine} | {rate:,.0f} | {ratio:.1f}x |")
+                rows.append((B, planner, "batched (sweep chunks)", a.workers, rate_w, rate_w / loop))
+            print(f"  ... {planner} B={B}: " + ", ".join(f"{e} x{w} {r:,.0f}/s" for bb, pl, e, w, r, _ in rows
+                                                      if pl == planner and bb in (B, a.loop_runs)), flush=True)
+    load_after = os.getloadavg()
+    print(f"load average (1, 5, 15 min) before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}; "
+          f"after: {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f}; {os.cpu_count()} CPUs")
+    print("| runs | planner | engine | workers | robot-steps/s | ratio to the loop |")
+    print("|---:|---|---|---:|---:|---:|")
+    for B, planner, engine, workers, rate, ratio in rows:
+        print(f"| {B} | {planner} | {engine} | {workers} | {rate:,.0f} | {ratio:.1f}x |")
 
 
 if __name__ == "__main__":

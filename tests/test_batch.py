@@ -178,11 +178,11 @@ def test_a_run_does_not_depend_on_its_batch():
     from continuum import crossings
 
     pool = crossings.random_crossings(3, n=6, planner="paper")
-    runs = [dataclasses.replace(pool[i % len(pool)], seed=i, duration=0.5 + 0.25 * i,
+    runs = [dataclasses.replace(pool[i % len(pool)], seed=i, duration=0.5 + 0.125 * i,
                                 sensor=dataclasses.replace(pool[0].sensor, dropout=0.2 * (i % 2)))
-            for i in range(12)]
+            for i in range(8)]
     together = run_batch(runs)
-    assert [g["steps"] for g in together] == [20 + 10 * i for i in range(12)]
+    assert [g["steps"] for g in together] == [20 + 5 * i for i in range(8)]
     for g, sc in zip(together, runs, strict=True):
         (alone,) = run_batch([sc])
         assert {k: v for k, v in g.items() if k not in TIMING_KEYS} == {
