@@ -38,16 +38,22 @@ def assert_same_metrics(got, ref):
 
 def variant(name, planner, duration, dropout=0.0, **changes):
     sc = scenarios.load_scenario(name)
-    return dataclasses.replace(sc, planner=planner, duration=duration,
-                               sensor=dataclasses.replace(sc.sensor, dropout=dropout), **changes)
+    return dataclasses.replace(
+        sc, planner=planner, duration=duration, sensor=dataclasses.replace(sc.sensor, dropout=dropout), **changes
+    )
 
 
 def several_obstacles(planner, duration):
     """obstacle-mid-x with two more obstacles: one on waypoints, one static near the tip."""
     sc = variant("obstacle-mid-x", planner, duration, dropout=0.1)
-    extra = (ObstacleSpec(radius=0.006, position=(-0.06, 0.02, 0.08),
-                          waypoints=((0.0, -0.06, 0.02, 0.08), (2.0, -0.01, 0.02, 0.08), (5.0, -0.01, -0.05, 0.07))),
-             ObstacleSpec(radius=0.004, position=(0.03, 0.03, 0.1)))
+    extra = (
+        ObstacleSpec(
+            radius=0.006,
+            position=(-0.06, 0.02, 0.08),
+            waypoints=((0.0, -0.06, 0.02, 0.08), (2.0, -0.01, 0.02, 0.08), (5.0, -0.01, -0.05, 0.07)),
+        ),
+        ObstacleSpec(radius=0.004, position=(0.03, 0.03, 0.1)),
+    )
     return dataclasses.replace(sc, obstacles=sc.obstacles + extra)
 
 
@@ -103,8 +109,12 @@ def test_mixed_parameters_in_one_batch():
     base = variant("obstacle-tip", "paper", 5.0, dropout=0.05)
     runs = [
         dataclasses.replace(base, seed=3, field=dataclasses.replace(base.field, eta=1e-8, rho0=0.03)),
-        dataclasses.replace(base, seed=4, sensor=dataclasses.replace(base.sensor, sigma=5e-4, dropout=0.0),
-                            estimator=dataclasses.replace(base.estimator, R=2.5e-7, iterations=1)),
+        dataclasses.replace(
+            base,
+            seed=4,
+            sensor=dataclasses.replace(base.sensor, sigma=5e-4, dropout=0.0),
+            estimator=dataclasses.replace(base.estimator, R=2.5e-7, iterations=1),
+        ),
         dataclasses.replace(base, seed=5, robot=dataclasses.replace(base.robot, speed_max=0.01, process_sigma=1e-6)),
     ]
     for g, sc in zip(run_batch(runs), runs, strict=True):
@@ -124,8 +134,11 @@ def test_safe_several_obstacles_equal_simulation():
 def test_runs_of_different_lengths_share_a_batch():
     """A shorter run stops counting at its own last tick."""
     base = variant("circle", "paper", 3.0)
-    runs = [dataclasses.replace(base, seed=1, duration=1.5), dataclasses.replace(base, seed=2),
-            dataclasses.replace(base, seed=3, duration=2.0)]
+    runs = [
+        dataclasses.replace(base, seed=1, duration=1.5),
+        dataclasses.replace(base, seed=2),
+        dataclasses.replace(base, seed=3, duration=2.0),
+    ]
     got = run_batch(runs)
     assert [g["steps"] for g in got] == [60, 120, 80]
     for g, sc in zip(got, runs, strict=True):
@@ -167,6 +180,64 @@ def test_cli_run_json_without_out_is_the_online_summary(capsys):
 
     assert cli.main(["run", "obstacle-tip", "--planner", "paper", "--duration", "3", "--seed", "4", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
-    sc = scenarios.with_overrides(scenarios.load_scenario("obstacle-tip"), "obstacle-tip", seed=4,
-                                  planner="paper", duration=3.0)
+    sc = scenarios.with_overrides(
+        scenarios.load_scenario("obstacle-tip"), "obstacle-tip", seed=4, planner="paper", duration=3.0
+    )
     assert_same_metrics(got, reference(sc))
+
+
+def test_a_run_does_not_depend_on_its_batch():
+    """A run's metrics are the same bits alone and in a batch of runs of other
+    lengths (finished runs are dropped from the arrays as the batch goes on)."""
+    from continuum import crossings
+
+    pool = crossings.random_crossings(3, n=6, planner="paper")
+    runs = [
+        dataclasses.replace(
+            pool[i % len(pool)],
+            seed=i,
+            duration=0.5 + 0.125 * i,
+            sensor=dataclasses.replace(pool[0].sensor, dropout=0.2 * (i % 2)),
+        )
+        for i in range(8)
+    ]
+    together = run_batch(runs)
+    assert [g["steps"] for g in together] == [20 + 5 * i for i in range(8)]
+    for g, sc in zip(together, runs, strict=True):
+        (alone,) = run_batch([sc])
+        assert {k: v for k, v in g.items() if k not in TIMING_KEYS} == {
+            k: v for k, v in alone.items() if k not in TIMING_KEYS
+        }
+
+
+@pytest.mark.parametrize("planner", ["none", "paper"])
+def test_several_segments_run_through_the_simulation_with_its_metrics(planner):
+    """Runs of a two-segment arm go one by one through Simulation: the same metrics as
+    summarize of the same run, with the arm's segments and rank."""
+    runs = [variant("two-segment-mid-x", planner, 1.0, dropout=0.2), variant("two-segment-mid-x", planner, 0.5)]
+    got = run_batch(runs)
+    for sc, res in zip(runs, got, strict=True):
+        ref = reference(sc)
+        assert_same_metrics(res, ref)
+        assert (res["segments"], res["observability_rank"]) == (2, 6)
+    assert shape_key(runs[0]) != shape_key(variant("obstacle-mid-x", planner, 1.0))
+
+
+def test_the_batched_rank_is_the_simulations_at_a_singular_jacobian():
+    """The rank of the one-segment tip Jacobian, taken from the determinant where that
+    proves 3, else from the SVD: equal to kinematics.observability's on full-rank,
+    singular and non-finite Jacobians."""
+    from continuum import kinematics
+    from continuum.batch import _rank3
+
+    rng = np.random.default_rng(0)
+    qs = 0.1 + rng.uniform(-0.02, 0.02, (50, 3))
+    Js = [kinematics.jacobian(q, 1.0) for q in qs]
+    Js += [np.outer([1.0, 2.0, 3.0], [0.5, -1.0, 2.0]), np.diag([1.0, 1.0, 0.0]), np.diag([1.0, 1e-17, 1.0])]
+    want = [int(np.sum((sv := np.linalg.svd(J, compute_uv=False)) > sv[0] * 3 * np.finfo(float).eps)) for J in Js]
+    stacked = np.moveaxis(np.array(Js), 0, -1)  # (3, 3, B), the run axis last
+    assert _rank3(stacked).tolist() == want
+    assert want[-3:] == [1, 2, 2] and set(want[:-3]) == {3}
+    bad = stacked.copy()
+    bad[0, 0, 0] = np.nan
+    assert _rank3(bad)[0] == 0
