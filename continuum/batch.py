@@ -963,7 +963,7 @@ class _Batch:
     )
 
     def __init__(self, scenarios: Sequence[Scenario]):
-        self.planner, M, _, dt = _check_batch(scenarios)
+        self.planner, M, _, dt, _ = _check_batch(scenarios)
         self.steps = np.array([steps_of(sc) for sc in scenarios], dtype=int)
         self.scenarios = list(scenarios)
         B = len(scenarios)
