@@ -154,7 +154,10 @@ class App:
         self._applied: Settings = self.controls.settings
         self.guard = ConnectionGuard(host, token=token, require_token=require_token)
         self.server = guarded_viser_server(self.guard, host=host, port=port, label="continuum-app", verbose=verbose)
-        self.scene = SceneView(self.server, self, scenario.robot, len(scenario.field.psp), scenario.field.rho0)
+        self.scene = SceneView(
+            self.server, self, self.sim.scenario.robot, len(self.sim.scenario.field.psp), scenario.field.rho0,
+            sensors=self.sim.sensor_points,
+        )  # fmt: skip
         self.status = StatusBoard(self.server)
         self.gui: Gui = build_gui(self.server, self, self.controls.settings, tuple(self.scenario_sources), menu_name)
         self._next_uid = 0
@@ -391,8 +394,12 @@ class App:
         return self._next_uid
 
     def _rebuild_world(self) -> None:
-        """After a reset or a new scenario: fresh obstacle gizmos and target."""
+        """After a reset or a new scenario: the arm (its nodes built again for
+        another number of segments or trackers, and the tendon plot with them),
+        fresh obstacle gizmos and target."""
         sim = self.sim
+        self.scene.set_robot(sim.scenario.robot, sim.sensor_points, len(sim.scenario.field.psp))
+        self.gui.show_segments(sim.scenario.robot.n_segments)
         self.scene.frame_scenario(sim.scenario)
         self.obstacle_uids = [self._new_uid() for _ in sim.obstacle_info()]
         target, _ = sim.current_target()
@@ -557,8 +564,12 @@ class App:
         self._after_restart(keep_summary)
 
     def _do_load_scenario(self, args: dict) -> bool:
-        """Restart with a scenario; its settings replace the GUI's (the view ones and Pause stay)."""
+        """Restart with a scenario; its settings replace the GUI's (the view ones and Pause stay).
+        A recording in progress is saved first when the new arm has another
+        number of segments (a recording keeps one arm)."""
         scenario = args["name"] if isinstance(args["name"], Scenario) else load_scenario(args["name"])
+        if scenario.robot.n_segments != self.sim.scenario.robot.n_segments:
+            self._finish_recording("a scenario with another number of segments was loaded: ")
         self.sim.reset(seed=secrets.randbits(31), scenario=scenario)
         self._loaded = self.sim.scenario
         self.scenario_name = scenario.name
@@ -732,7 +743,7 @@ class App:
             NEW_OBSTACLE.radius,
             sim.q_true,
             robot.radius,
-            robot.d,
+            robot.ds,
             [p for p, _, _ in info],
             [r for _, r, _ in info],
             NEW_OBSTACLE_BODY_GAP,

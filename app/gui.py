@@ -27,7 +27,7 @@ from continuum import planning
 from . import readouts as ro
 from .actions import Actions
 from .controls import Settings
-from .palette import tendon_hex
+from .palette import tendon_hex, tendon_label
 from .scene import PRESETS, legend_html
 from .widgets import InputGate, NumberField, VectorField, on_checked, set_value
 
@@ -122,7 +122,11 @@ class Gui:
     no_clearance: viser.GuiMarkdownHandle
     """The note shown instead of the clearance plot when there is no obstacle."""
     plot_tendons: viser.GuiUplotHandle
+    """Every tendon's length, true and estimated: 6N series, built again for another N (:meth:`show_segments`)."""
+    plots_folder: viser.GuiFolderHandle
     gate: InputGate
+    segments: int = 1
+    """The number of segments the tendon plot is built for."""
 
     # ---- called by the loop thread -------------------------------------------------
     def sync_settings(self, settings) -> None:
@@ -211,16 +215,32 @@ class Gui:
         self.record.disabled = recording
         self.stop.disabled = not recording
 
+    def show_segments(self, n: int) -> bool:
+        """Build the tendon plot again for an arm of ``n`` segments (3n true
+        and 3n estimated series: uPlot keeps the series it was made with),
+        in the same place; returns whether it was built again."""
+        n = int(n)
+        if n == self.segments:
+            return False
+        order = self.plot_tendons.order
+        self.plot_tendons.remove()
+        with self.plots_folder:
+            self.plot_tendons = _tendon_plot(self.server.gui, n, order=order)
+        self.segments = n
+        return True
+
     def show_plots(self, t, tip_err_mm, clearance_mm, q_true_mm, q_est_mm, margin_mm: float = 0.0) -> None:
         """The plots' new data; without a clearance (no obstacle) the clearance
-        plot gives way to a one-line note."""
+        plot gives way to a one-line note. Tendon series of another arm than
+        the plot is built for (:meth:`show_segments`) are not shown."""
         self.plot_error.data = (t, tip_err_mm)
         has_clearance = bool(np.isfinite(np.asarray(clearance_mm, dtype=float)).any())
         self.plot_clearance.visible = has_clearance
         self.no_clearance.visible = not has_clearance
         if has_clearance:
             self.plot_clearance.data = (t, clearance_mm, *ro.clearance_lines(t, margin_mm))
-        self.plot_tendons.data = (t, *q_true_mm, *q_est_mm)
+        if len(q_true_mm) == len(q_est_mm) == 3 * self.segments:
+            self.plot_tendons.data = (t, *q_true_mm, *q_est_mm)
 
 
 def _selected_uid(obstacle: viser.GuiDropdownHandle) -> Optional[int]:
@@ -242,6 +262,7 @@ def _plot(
     n_y: int,
     y_range: Optional[Sequence[float]] = None,
     visible: bool = True,
+    order: Optional[float] = None,
 ) -> viser.GuiUplotHandle:
     """A plot against t; its y axis wide enough for its numbers, its y scale
     fixed to ``y_range`` (None: fitted to the data)."""
@@ -257,6 +278,7 @@ def _plot(
         legend=uplot.Legend(show=True),
         aspect=1.6,
         visible=visible,
+        order=order,
     )
 
 
@@ -517,13 +539,29 @@ def _shortcuts(gui: viser.GuiApi, actions: Actions) -> Dict[Any, Any]:
 NO_CLEARANCE_NOTE = "*No obstacles: no clearance to plot.*"
 
 
+def _tendon_plot(gui: viser.GuiApi, n_segments: int, order: Optional[float] = None) -> viser.GuiUplotHandle:
+    """The tendon-length plot of an arm of ``n_segments``: every tendon true
+    (solid) and estimated (dashed), segment after segment, in the scene's
+    tendon colours (:func:`~app.palette.tendon_hex`)."""
+    n = int(n_segments)
+    tendons = [(i, k) for k in range(n) for i in range(3)]
+    true = tuple(uplot.Series(label=tendon_label(i, k, n), stroke=tendon_hex(i, k, n), width=1.5) for i, k in tendons)
+    est = tuple(
+        uplot.Series(label=f"{tendon_label(i, k, n)} est", stroke=tendon_hex(i, k, n), width=1.0, dash=(4.0, 3.0))
+        for i, k in tendons
+    )
+    title = "tendon lengths (mm): true, estimated dashed"
+    if n > 1:
+        title += f"; segments 1-{n} (s1 at the base, lighter toward the tip)"
+    return _plot(gui, title, true + est, 6 * n, order=order)
+
+
 def _plots_folder(gui: viser.GuiApi) -> Dict[str, Any]:
     """Plots (last 20 s): tip error, clearance (with its zero and safety
     margin lines, within CLEARANCE_RANGE_MM), tendon lengths (in the scene's
-    tendon colours)."""
-    true = tuple(uplot.Series(label=f"l{i + 1}", stroke=tendon_hex(i), width=1.5) for i in range(3))
-    est = tuple(uplot.Series(label=f"l{i + 1} est", stroke=tendon_hex(i), width=1.0, dash=(4.0, 3.0)) for i in range(3))
-    with gui.add_folder("Plots (last 20 s)"):
+    tendon colours; built for one segment, :meth:`Gui.show_segments` builds
+    it again for another number)."""
+    with gui.add_folder("Plots (last 20 s)") as folder:
         error = (uplot.Series(label="error", stroke="#d62728", width=1.5),)
         clearance = (
             uplot.Series(label="clearance", stroke="#1f77b4", width=1.5),
@@ -534,7 +572,8 @@ def _plots_folder(gui: viser.GuiApi) -> Dict[str, Any]:
             "plot_error": _plot(gui, "tip estimation error (mm)", error, 1),
             "plot_clearance": _plot(gui, "clearance (mm)", clearance, 3, y_range=ro.CLEARANCE_RANGE_MM, visible=False),
             "no_clearance": gui.add_markdown(NO_CLEARANCE_NOTE),
-            "plot_tendons": _plot(gui, "tendon lengths (mm): true, estimated dashed", true + est, 6),
+            "plot_tendons": _tendon_plot(gui, 1),
+            "plots_folder": folder,
         }
 
 
@@ -570,7 +609,7 @@ HINTS = {
     "motion": "scripted: its own path; velocity: the velocity below; hold: stays put",
     "add_obstacle": "add an obstacle at a free spot near the arm",
     "remove_obstacle": "remove the selected obstacle",
-    "show_tendons": "draw the three tendons in their plot colours",
+    "show_tendons": "draw every segment's three tendons in their plot colours",
     "show_arrows": "draw the attractive and repulsive velocities",
     "show_shells": "draw each obstacle's rho0 influence shell",
     "clean_screenshots": "hide the gizmos while a screenshot renders",

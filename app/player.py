@@ -19,7 +19,7 @@ import json
 import math
 from typing import List, NamedTuple, Optional, Sequence, Tuple
 
-from .palette import hex_colour, tendon_hex
+from .palette import hex_colour, tendon_hex, tendon_label
 from .readouts import CLEARANCE_RANGE_MM
 
 __all__ = ["SeriesRow", "player_html", "series_json", "PANEL_ID", "DATA_ID", "PANEL_PX"]
@@ -34,13 +34,14 @@ DATA_ID = "continuum-series"
 class SeriesRow(NamedTuple):
     """One recorded tick as the player's plots show it: player time (s from
     the part's start), simulated t (s), tip error (mm), clearance (mm, None
-    without obstacles), tendon lengths (mm)."""
+    without obstacles), every tendon's length (mm; 3N for N segments, base
+    segment first)."""
 
     tau: float
     t: float
     tip_error_mm: float
     clearance_mm: Optional[float]
-    q_mm: Tuple[float, float, float]
+    q_mm: Tuple[float, ...]
 
 
 def _finite(x: Optional[float]) -> Optional[float]:
@@ -49,16 +50,23 @@ def _finite(x: Optional[float]) -> Optional[float]:
 
 def series_json(rows: Sequence[SeriesRow], margin_mm: float) -> str:
     """The series as the page's script reads them (JSON; ``</`` escaped so
-    that it cannot end the script element)."""
+    that it cannot end the script element): one tendon series per tendon of
+    the first row's arm (rows of another arm: ValueError), with its colour
+    and label (:mod:`app.palette`)."""
+    tendons = len(rows[0].q_mm) if rows else 3
+    if tendons == 0 or tendons % 3 or any(len(r.q_mm) != tendons for r in rows):
+        raise ValueError("the player's rows must all hold the same 3N tendon lengths")
+    n = tendons // 3
     data = {
         "tau": [round(r.tau, 6) for r in rows],
         "t": [round(r.t, 6) for r in rows],
         "tip_error_mm": [_finite(r.tip_error_mm) for r in rows],
         "clearance_mm": [_finite(r.clearance_mm) for r in rows],
-        "q_mm": [[_finite(r.q_mm[i]) for r in rows] for i in range(3)],
+        "q_mm": [[_finite(r.q_mm[j]) for r in rows] for j in range(tendons)],
         "margin_mm": float(margin_mm),
         "clearance_range_mm": list(CLEARANCE_RANGE_MM),
-        "tendon_colours": [tendon_hex(i) for i in range(3)],
+        "tendon_colours": [tendon_hex(i, k, n) for k in range(n) for i in range(3)],
+        "tendon_labels": [tendon_label(i, k, n) for k in range(n) for i in range(3)],
     }
     return json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
 
@@ -152,7 +160,7 @@ _SCRIPT = r"""
     document.getElementById("%(plots_id)s").appendChild(note);
   }
   movers.push(plot("plot-tendons", "tendon lengths (mm)", D.q_mm.map(function (y, i) {
-    return {y: y, colour: D.tendon_colours[i], label: "l" + (i + 1)}; })));
+    return {y: y, colour: D.tendon_colours[i], label: D.tendon_labels[i]}; })));
   var now = document.getElementById("%(now_id)s");
   function rowAt(tau) {
     var lo = 0, hi = D.tau.length - 1;

@@ -28,6 +28,9 @@ __all__ = [
     "planner_words",
     "key_readouts",
     "clearance_lines",
+    "observability_words",
+    "tendon_rows",
+    "UNOBSERVABLE",
     "CLEARANCE_RANGE_MM",
 ]
 
@@ -47,6 +50,9 @@ PLANNER_WORDS = (
 
 #: A dash for a value a tick does not have (no NIS yet, no obstacle).
 NONE = "–"
+
+#: The warning when the trackers' stacked Jacobian has rank below 3N.
+UNOBSERVABLE = "⚠ the trackers cannot observe every tendon"
 
 
 class LoopNumbers(NamedTuple):
@@ -118,10 +124,45 @@ def loop_rows(loop: LoopNumbers) -> Sequence[str]:
     )
 
 
+def observability_words(tick) -> str:
+    """``rank 6 of 6`` (the rank of the trackers' stacked Jacobian at the
+    estimate, of the 3N tendons), followed by :data:`UNOBSERVABLE` when the
+    rank is below 3N."""
+    tendons = int(np.size(tick.q_est))
+    rank = int(tick.observability_rank)
+    words = f"rank {rank} of {tendons}"
+    return words if rank >= tendons else f"{words} · {UNOBSERVABLE}"
+
+
+def tendon_rows(tick) -> Sequence[str]:
+    """The tendons' rows: true and estimated lengths and the speeds. One
+    segment: one row each. Several: grouped by segment, three rows per
+    segment (segment 1 at the base), each speeds row marked when the motors
+    clipped that segment's planned speeds."""
+    q_true, q_est, u = (viz.segment_groups(x) for x in (tick.q_true, tick.q_est, tick.u))
+    if len(q_true) == 1:
+        return (
+            f"| tendons true (mm) | {_mm_list(tick.q_true)} |",
+            f"| tendons est. (mm) | {_mm_list(tick.q_est)} |",
+            f"| speeds (mm/s) | {_mm_list(tick.u, '+.2f')}{' (saturated)' if tick.saturated else ''} |",
+        )
+    planned = viz.segment_groups(tick.u_planned)
+    rows = []
+    for k in range(len(q_true)):
+        clipped = " (saturated)" if np.any(u[k] != planned[k]) else ""
+        rows += [
+            f"| segment {k + 1} tendons true (mm) | {_mm_list(q_true[k])} |",
+            f"| segment {k + 1} tendons est. (mm) | {_mm_list(q_est[k])} |",
+            f"| segment {k + 1} speeds (mm/s) | {_mm_list(u[k], '+.2f')}{clipped} |",
+        ]
+    return tuple(rows)
+
+
 def tick_rows(tick, collision_ticks: int) -> Sequence[str]:
     """The rows of one tick: time, estimation error, NIS, clearance,
-    collisions (``collision_ticks`` since the last restart), observability,
-    tendons, speeds, planner status."""
+    collisions (``collision_ticks`` since the last restart), observability
+    (rank and condition number), tendons and speeds (:func:`tendon_rows`),
+    target, tip, planner status."""
     nis = NONE if tick.windowed_nis is None else f"{tick.windowed_nis:.2f}"
     clear = NONE if tick.clearance_true is None else f"{1000 * tick.clearance_true:.1f} mm"
     tip_error = f"{1000 * viz.tip_error(tick):.3f} mm (σ {1000 * tick.tip_sigma:.3f} mm)"
@@ -131,10 +172,8 @@ def tick_rows(tick, collision_ticks: int) -> Sequence[str]:
         f"| NIS (windowed) | {nis} {'· converged' if tick.converged else '· not converged'} |",
         f"| clearance | {clear} |",
         f"| collisions | {'**NOW** · ' if tick.collision else ''}{collision_ticks} ticks |",
-        f"| observability cond | {tick.observability_cond:.1f} |",
-        f"| tendons true (mm) | {_mm_list(tick.q_true)} |",
-        f"| tendons est. (mm) | {_mm_list(tick.q_est)} |",
-        f"| speeds (mm/s) | {_mm_list(tick.u, '+.2f')}{' (saturated)' if tick.saturated else ''} |",
+        f"| observability | {observability_words(tick)} · cond {tick.observability_cond:.1f} |",
+        *tendon_rows(tick),
         f"| target | {_mm_point(tick.target)} |",
         f"| tip (true) | {_mm_point(tick.tip_true)} |",
         f"| planner | {planner_words(tick.plan.status)} |",
@@ -159,18 +198,21 @@ def _mm_point(p) -> str:
 
 def key_readouts(tick, duration_s: Optional[float] = None) -> str:
     """The few lines shown above the tabs: t (of ``duration_s``), the tip
-    error, the clearance, the target and the tip (true) positions."""
+    error, the clearance, the target and the tip (true) positions; and, when
+    the trackers cannot observe every tendon, a third line saying so with the
+    rank (:func:`observability_words`)."""
     if tick is None:
         return "waiting for the first tick"
     t = f"t = {tick.t:.2f} s" + ("" if duration_s is None else f" of {duration_s:.1f} s")
     clear = NONE if tick.clearance_true is None else f"{1000 * tick.clearance_true:.1f} mm"
     hit = " · **COLLISION**" if tick.collision else ""
-    return "  \n".join(
-        (
-            f"{t} · tip error {1000 * viz.tip_error(tick):.2f} mm · clearance {clear}{hit}",
-            f"target {_mm_point(tick.target)} · tip {_mm_point(tick.tip_true)}",
-        )
-    )
+    lines = [
+        f"{t} · tip error {1000 * viz.tip_error(tick):.2f} mm · clearance {clear}{hit}",
+        f"target {_mm_point(tick.target)} · tip {_mm_point(tick.tip_true)}",
+    ]
+    if int(tick.observability_rank) < int(np.size(tick.q_est)):
+        lines.append(f"**{UNOBSERVABLE}** (rank {int(tick.observability_rank)} of {int(np.size(tick.q_est))})")
+    return "  \n".join(lines)
 
 
 def obstacle_rows(uids: Sequence[int], info) -> Sequence[str]:
@@ -229,7 +271,7 @@ def clearance_lines(t, margin_mm: float):
 def plot_series(rows: Sequence[HistoryRow], every: int = 4):
     """Every ``every``-th row as the plots take them: (t, tip error,
     clearance clamped to :data:`CLEARANCE_RANGE_MM` (NaN stays NaN: no
-    obstacle), tendons true (3 arrays), tendons estimated (3 arrays))."""
+    obstacle), tendons true (3N arrays), tendons estimated (3N arrays))."""
     h = list(rows)[::every]
     t = np.array([r.t for r in h])
     q_true = np.array([r.q_true_mm for r in h]).T

@@ -213,7 +213,7 @@ def _series_row(tick, tau: float) -> SeriesRow:
     """What the player's plots keep of one tick shown at player time ``tau`` (s)."""
     clearance = None if tick.clearance_true is None else 1000.0 * float(tick.clearance_true)
     q = tuple(1000.0 * float(x) for x in tick.q_true)
-    return SeriesRow(float(tau), float(tick.t), 1000.0 * float(viz.tip_error(tick)), clearance, (q[0], q[1], q[2]))
+    return SeriesRow(float(tau), float(tick.t), 1000.0 * float(viz.tip_error(tick)), clearance, q)
 
 
 class Recording:

@@ -1,12 +1,17 @@
 """The 3-D scene: what is drawn and how one tick updates it.
 
-Names follow viser's examples: ``/robot/truth``, ``/robot/estimate``,
-``/robot/estimate/psp``, ``/robot/contact`` (red over the touching rings),
-``/sensor/tip``, ``/target`` (``/target/dot``, ``/target/marker``),
+Names follow viser's examples: ``/robot/truth`` (one tube through every
+segment, with ``/robot/truth/tendons`` and, for several segments, the
+collars at the junctions ``/robot/truth/junctions``), ``/robot/estimate``
+(the ghost, with ``/psp`` and ``/junctions``), ``/robot/contact`` (red over
+the touching rings), ``/sensor/<j>`` (tracker j's reading, 1-based in sensor
+order, with its ``/trail``), ``/target`` (``/target/dot``, ``/target/marker``),
 ``/obstacles/<uid>`` with ``/sphere``, ``/shell`` and ``/xray`` (a label
 drawn over whatever hides the obstacle). The gizmos that move the target and
 the obstacles live apart, under ``/gizmos``, so that a screenshot can hide
 them all at once (:meth:`SceneView.gizmos_hidden`) and leave the objects.
+The arm's nodes are built for one layout (segments, trackers) and built
+again when a scenario with another layout loads (:meth:`SceneView.set_robot`).
 Geometry comes from :mod:`continuum.viz`; the update only assigns
 properties, and viser sends only the ones whose value changed. All methods
 run on the loop thread except the gizmo and camera callbacks (which only call
@@ -20,7 +25,7 @@ import contextlib
 import threading
 import time
 from collections import deque
-from typing import Any, Dict, Iterator, Optional, Sequence, Set, Tuple, cast
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Set, Tuple, cast
 
 import numpy as np
 import viser
@@ -28,7 +33,7 @@ import viser
 from continuum import kinematics, viz
 
 from .actions import Actions
-from .palette import TENDON_COLOURS
+from .palette import TENDON_COLOURS, tendon_colour
 
 __all__ = [
     "SceneView",
@@ -54,20 +59,24 @@ CONTACT = (230, 0, 0)
 SHELL = (150, 160, 190)
 V_ATT = (20, 170, 60)
 V_REP = (130, 50, 200)
+JUNCTION = (20, 40, 90)
+GHOST_JUNCTION = (170, 85, 0)
 
 #: What the scene's colours mean, (colour, words), for the panel's (View folder) and the player's legend.
 LEGEND = (
     (TRUTH, "true arm"),
     (GHOST, "estimated arm (EKF, translucent)"),
+    (JUNCTION, "junction of two segments (true; orange ring: estimated)"),
     (CONTACT, "arm touching an obstacle (collision)"),
     (OBSTACLE, "obstacle (red while it touches)"),
     (SHELL, "rho0 influence shell"),
     (PSP, "PSP collars (active one teal)"),
-    (MEAS, "measured tip and its trail"),
+    (MEAS, "tracker readings (each tracked point) and their trails"),
     (TARGET, "target"),
     (V_ATT, "attractive velocity"),
     (V_REP, "repulsive velocity"),
     *((c, f"tendon {i + 1}") for i, c in enumerate(TENDON_COLOURS)),
+    (tendon_colour(0, 1, 2), "tendons 1-3 of the segments above the base: the same colours, lighter toward the tip"),
 )
 
 #: Camera presets (View folder): label -> key of :func:`continuum.viz.camera_presets`.
@@ -97,6 +106,7 @@ ARROW_MAX = 0.05  # m
 ARROW_MIN = 0.012  # m: any arrow drawn is at least this long (a readable head and shaft)
 GIZMO_PER_RADIUS = 1.5  # a gizmo's arrows reach 1.5 radii: less than the object's diameter
 CONTACT_SCALE = 1.04  # the contact overlay wraps the body
+JUNCTION_SCALE = 1.08  # the junction collars sit just outside the true body
 FOLLOW_PERIOD = 0.2  # s between camera moves of "follow the closest approach"
 RENDER_SETTLE = 0.3  # s for a browser to apply the hidden gizmos before it renders
 PANEL_PX = 335  # px: viser's "medium" control panel (20 em of 16 px) and its 15 px gap from the edge
@@ -166,50 +176,36 @@ def _target_marker(size: float) -> np.ndarray:
 class SceneView:
     """Owns every scene node of the app."""
 
-    def __init__(self, server: viser.ViserServer, actions: Actions, robot, n_psp: int, rho0: float):
-        """``actions``: where a drag of a gizmo goes (its ``drag_target`` / ``drag_obstacle``)."""
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        actions: Actions,
+        robot,
+        n_psp: int,
+        rho0: float,
+        sensors: Optional[Sequence[float]] = None,
+    ):
+        """``actions``: where a drag of a gizmo goes (its ``drag_target`` / ``drag_obstacle``);
+        ``robot``: the arm's :class:`~continuum.params.RobotParams` (any number of
+        segments); ``sensors``: the xi of its trackers (default: every segment's end)."""
         self.server = server
         self.actions = actions
-        self.robot = robot
         _set_up_view(server)
         scene = server.scene
-        q0 = np.asarray(robot.q0, dtype=float)
-        pts = viz.backbone_points(q0, robot.d, N_POINTS)
         self._faces = viz.tube_faces(N_POINTS, N_SIDES)
-        self.truth = scene.add_mesh_simple(
-            "/robot/truth", viz.tube_vertices(pts, robot.radius, N_SIDES), self._faces, color=TRUTH,
-            cast_shadow=False, receive_shadow=False,
-        )  # fmt: skip
-        self.ghost = scene.add_mesh_simple(
-            "/robot/estimate", viz.tube_vertices(pts, robot.radius * GHOST_SCALE, N_SIDES), self._faces,
-            color=GHOST, opacity=0.35, side="double", cast_shadow=False, receive_shadow=False,
-        )  # fmt: skip
-        self.contact = scene.add_mesh_simple(
-            "/robot/contact", viz.tube_vertices(pts, robot.radius * CONTACT_SCALE, N_SIDES, caps=False),
-            self._faces[: 2 * N_SIDES], color=CONTACT, cast_shadow=False, receive_shadow=False, visible=False,
-        )  # fmt: skip
         self.contact_rings = np.zeros(N_POINTS, bool)
         """Which rings of the true body touched an obstacle at the last update."""
-        self.tendons = scene.add_line_segments(
-            "/robot/truth/tendons",
-            self._tendon_segments(q0),
-            self._tendon_colours(),
-            thickness=1.5,
-            thickness_units="screen",
-        )
         self._n_psp = -1
         self.psp: Optional[viser.LineSegmentsHandle] = None
         self._psp_colors_key = None
-        self._ensure_psp(n_psp)
-        self.meas = scene.add_point_cloud(
-            "/sensor/tip", np.zeros((1, 3)), MEAS, point_size=0.005, point_shape="circle", precision="float32"
-        )
-        self.trail = scene.add_point_cloud(
-            "/sensor/trail", np.zeros((1, 3)), MEAS, point_size=0.0015, point_shape="circle", precision="float32"
-        )
-        self._trail: deque = deque(maxlen=TRAIL)
-        self.v_att = _arrow(scene, "/robot/estimate/v_att", V_ATT)
-        self.v_rep = _arrow(scene, "/robot/estimate/v_rep", V_REP)
+        self.layout: Tuple[int, int] = (0, 0)
+        """(segments, trackers) the arm's nodes are built for (:meth:`set_robot`)."""
+        self.rebuilds = 0
+        """How many times the arm's nodes were built (once at first, then per change of layout)."""
+        self._trails: List[deque] = []
+        self.robot = robot
+        self.sensors: Tuple[float, ...] = ()
+        self.set_robot(robot, sensors, n_psp)
         self.gizmos = scene.add_frame("/gizmos", show_axes=False)
         """The parent of every gizmo: hidden during a screenshot."""
         self._hide_lock = threading.Lock()
@@ -227,13 +223,122 @@ class SceneView:
         self._last_follow = 0.0
 
     # ---- building -------------------------------------------------------------
+    @property
+    def n_segments(self) -> int:
+        return self.layout[0]
+
+    def set_robot(self, robot, sensors: Optional[Sequence[float]] = None, n_psp: Optional[int] = None) -> bool:
+        """Draw ``robot`` (its trackers at ``sensors``, default every segment's
+        end) from now on. The nodes whose sizes depend on the number of
+        segments or trackers (tubes, tendons, junction collars, PSP collars,
+        trackers and their trails) are removed and built again when that
+        layout changes; returns whether they were."""
+        n = int(robot.n_segments)
+        xi = kinematics.segment_ends(n) if sensors is None else tuple(float(x) for x in sensors)
+        self.robot = robot
+        self.sensors = xi
+        layout = (n, len(xi))
+        if layout == self.layout:
+            return False
+        if self.layout != (0, 0):
+            self._remove_arm()
+        self.layout = layout
+        self._build_arm(np.asarray(robot.q0_all, dtype=float), 3 * n if n_psp is None else n_psp)
+        self.rebuilds += 1
+        return True
+
+    def _build_arm(self, q0: np.ndarray, n_psp: int) -> None:
+        """The arm's nodes, drawn at tendon lengths ``q0``."""
+        scene = self.server.scene
+        robot = self.robot
+        ds = robot.ds
+        pts = viz.backbone_points(q0, ds, N_POINTS)
+        self._faces = viz.tube_faces(len(pts), N_SIDES)
+        self.contact_rings = np.zeros(len(pts), bool)
+        self.truth = scene.add_mesh_simple(
+            "/robot/truth", viz.tube_vertices(pts, robot.radius, N_SIDES), self._faces, color=TRUTH,
+            cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
+        self.ghost = scene.add_mesh_simple(
+            "/robot/estimate", viz.tube_vertices(pts, robot.radius * GHOST_SCALE, N_SIDES), self._faces,
+            color=GHOST, opacity=0.35, side="double", cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
+        self.contact = scene.add_mesh_simple(
+            "/robot/contact", viz.tube_vertices(pts, robot.radius * CONTACT_SCALE, N_SIDES, caps=False),
+            self._faces[: 2 * N_SIDES], color=CONTACT, cast_shadow=False, receive_shadow=False, visible=False,
+        )  # fmt: skip
+        self.tendons = scene.add_line_segments(
+            "/robot/truth/tendons",
+            self._tendon_segments(q0),
+            self._tendon_colours(),
+            thickness=1.5,
+            thickness_units="screen",
+        )
+        self.junctions: Optional[viser.LineSegmentsHandle] = None
+        """The collars at the junctions between segments, true and estimated (None for one segment)."""
+        self.ghost_junctions: Optional[viser.LineSegmentsHandle] = None
+        if self.n_segments > 1:
+            self.junctions = scene.add_line_segments(
+                "/robot/truth/junctions", viz.junction_rings(q0, ds, robot.radius * JUNCTION_SCALE), JUNCTION,
+                thickness=3.0, thickness_units="screen",
+            )  # fmt: skip
+            self.ghost_junctions = scene.add_line_segments(
+                "/robot/estimate/junctions", viz.junction_rings(q0, ds, robot.radius * GHOST_SCALE), GHOST_JUNCTION,
+                thickness=2.0, thickness_units="screen",
+            )  # fmt: skip
+        self._n_psp = -1
+        self.psp = None
+        self._psp_colors_key = None
+        self._ensure_psp(n_psp)
+        # one reading and one trail per tracker
+        self.trackers: List[viser.PointCloudHandle] = []
+        self.trails: List[viser.PointCloudHandle] = []
+        self._trails = []
+        for j, xi in enumerate(self.sensors):
+            p = kinematics.position(q0, xi, ds).reshape(1, 3).astype(np.float32)
+            self.trackers.append(
+                scene.add_point_cloud(
+                    f"/sensor/{j + 1}",
+                    p,
+                    MEAS,
+                    point_size=0.005,
+                    point_shape="circle",
+                    precision="float32",
+                    visible=False,
+                )  # fmt: skip
+            )
+            self.trails.append(
+                scene.add_point_cloud(
+                    f"/sensor/{j + 1}/trail",
+                    p,
+                    MEAS,
+                    point_size=0.0015,
+                    point_shape="circle",
+                    precision="float32",
+                    visible=False,
+                )  # fmt: skip
+            )
+            self._trails.append(deque(maxlen=TRAIL))
+        self.v_att = _arrow(scene, "/robot/estimate/v_att", V_ATT)
+        self.v_rep = _arrow(scene, "/robot/estimate/v_rep", V_REP)
+
+    def _remove_arm(self) -> None:
+        """Remove the arm's nodes (their children go with them)."""
+        for handle in (self.truth, self.ghost, self.contact, *self.trackers):
+            handle.remove()
+        self.psp = None
+        self._n_psp = -1
+
     def _tendon_segments(self, q) -> np.ndarray:
-        lines = viz.tendon_polylines(q, self.robot.d, N_POINTS)  # (3, n, 3)
-        return np.concatenate([np.stack([ln[:-1], ln[1:]], axis=1) for ln in lines])
+        """Every tendon as line segments, segment after segment (:func:`continuum.viz.tendon_polylines`)."""
+        return viz.polyline_segments(viz.tendon_polylines(q, self.robot.ds, N_POINTS))
 
     def _tendon_colours(self) -> np.ndarray:
-        """Each tendon's segments in its own colour (:data:`~app.palette.TENDON_COLOURS`)."""
-        return np.repeat(np.array(TENDON_COLOURS, np.uint8), N_POINTS - 1, axis=0)[:, None, :].repeat(2, axis=1)
+        """Each tendon's line segments in its colour (:func:`~app.palette.tendon_colour`:
+        one family per tendon index, lighter toward the tip segment)."""
+        n = self.n_segments
+        colours = np.array([tendon_colour(i, k, n) for k in range(n) for i in range(3)], np.uint8)
+        return np.repeat(colours, N_POINTS - 1, axis=0)[:, None, :].repeat(2, axis=1)
 
     def _ensure_psp(self, n: int) -> None:
         if n == self._n_psp:
@@ -383,7 +488,7 @@ class SceneView:
         self._last_follow = now
         robot = self.robot
         paths = np.asarray(tick.obstacle_positions, dtype=float)[:, None, :]
-        near = viz.closest_approach(tick.q_true, robot.d, robot.radius, paths, tick.obstacle_radii)
+        near = viz.closest_approach(tick.q_true, robot.ds, robot.radius, paths, tick.obstacle_radii)
         if near is None:
             return
         span = 4.0 * (robot.radius + float(np.max(tick.obstacle_radii)))
@@ -396,7 +501,7 @@ class SceneView:
             else:
                 view = client_viewport(client)
                 _set_camera(
-                    client, viz.approach_view(tick.q_true, robot.d, near, span, INITIAL_CAMERA["fov"], view=view)
+                    client, viz.approach_view(tick.q_true, robot.ds, near, span, INITIAL_CAMERA["fov"], view=view)
                 )
 
     # ---- screenshots ------------------------------------------------------------------
@@ -423,12 +528,15 @@ class SceneView:
     def update(self, tick, uids: Sequence[int], psp_xi, settings, dragging=frozenset()) -> None:
         """Assign this tick's state (call inside ``server.atomic()``)."""
         robot = self.robot
-        d = robot.d
+        d = robot.ds
         truth_pts = viz.backbone_points(tick.q_true, d, N_POINTS)
         self.truth.vertices = viz.tube_vertices(truth_pts, robot.radius, N_SIDES)
         self._show_contact(truth_pts, tick)
         est_pts = viz.backbone_points(tick.q_est, d, N_POINTS)
         self.ghost.vertices = viz.tube_vertices(est_pts, robot.radius * GHOST_SCALE, N_SIDES)
+        if self.junctions is not None and self.ghost_junctions is not None:
+            self.junctions.points = viz.junction_rings(tick.q_true, d, robot.radius * JUNCTION_SCALE)
+            self.ghost_junctions.points = viz.junction_rings(tick.q_est, d, robot.radius * GHOST_SCALE)
         self.tendons.visible = settings.show_tendons
         if settings.show_tendons:
             self.tendons.points = self._tendon_segments(tick.q_true)
@@ -438,7 +546,7 @@ class SceneView:
         self._ensure_psp(len(psp_xi))
         if len(psp_xi):
             centres = tick.plan.psp_points
-            normals = kinematics.tangent(tick.q_est, psp_xi, d)
+            normals = kinematics.tangent(tick.q_est, psp_xi, d).reshape(-1, 3)
             assert self.psp is not None  # made by _ensure_psp
             self.psp.points = viz.rings(centres, normals, robot.radius * GHOST_SCALE * 1.08)
             key = tick.plan.active_psp
@@ -449,13 +557,7 @@ class SceneView:
                 self.psp.colors = colors.reshape(-1, 2, 3)
                 self._psp_colors_key = key
 
-        # the noisy tip and its trail
-        if tick.tip_meas is not None:
-            self._trail.append(np.asarray(tick.tip_meas, dtype=float))
-            self.meas.points = np.asarray(tick.tip_meas, dtype=np.float32)[None, :]
-        self.meas.visible = tick.tip_meas is not None
-        if self._trail:
-            self.trail.points = np.array(self._trail, dtype=np.float32)
+        self._show_trackers(tick)
 
         # velocity arrows (at least ARROW_MIN long, so that each is readable)
         show = settings.show_arrows
@@ -493,6 +595,22 @@ class SceneView:
             self._assign(node, "shell", "scale", float(settings.rho0))
         self._follow(tick)
 
+    def _show_trackers(self, tick) -> None:
+        """Every tracker's noisy reading (hidden on dropout) and its trail."""
+        readings = getattr(tick, "measurements", None)
+        if readings is not None:
+            readings = np.asarray(readings, dtype=float).reshape(-1, 3)
+            if len(readings) != len(self.trackers):
+                readings = None  # a tick of another arm (cannot happen: set_robot came first)
+        for j, (point, trail, kept) in enumerate(zip(self.trackers, self.trails, self._trails, strict=True)):
+            if readings is not None:
+                kept.append(readings[j].copy())
+                point.points = readings[j].astype(np.float32)[None, :]
+            point.visible = readings is not None
+            if kept:
+                trail.points = np.array(kept, dtype=np.float32)
+            trail.visible = bool(kept)
+
     def _show_contact(self, truth_pts: np.ndarray, tick) -> None:
         """Red over the rings of the true body that touch an obstacle (hidden when none does)."""
         rings = viz.touching_rings(truth_pts, self.robot.radius, tick.obstacle_positions, tick.obstacle_radii)
@@ -513,7 +631,9 @@ class SceneView:
             shown[(part, prop)] = value
 
     def reset_trail(self) -> None:
-        self._trail.clear()
+        """Forget every tracker's trail."""
+        for kept in self._trails:
+            kept.clear()
 
 
 def client_viewport(client: Optional[viser.ClientHandle]) -> viz.Viewport:

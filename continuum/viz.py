@@ -10,7 +10,10 @@
 - :func:`arrow_segments`: start/end points of velocity arrows, scaled to be
   visible, with a mask for the ones too short to draw.
 - :func:`backbone_points`, :func:`tendon_polylines`: the arm's backbone and
-  its three tendons (the convention of :mod:`continuum.kinematics`) from the tendon lengths.
+  every segment's three tendons (the convention of :mod:`continuum.kinematics`)
+  from the tendon lengths; :func:`polyline_segments`: polylines as line
+  segments; :func:`junction_rings`: collars at the junctions between segments;
+  :func:`segment_groups`: per-tendon values split by segment.
 - :func:`sphere_wireframe`: latitude/longitude circles of a sphere, as line
   segments (an influence shell that does not hide what is inside).
 - :func:`rings`: circles around a curve at given points, as line segments
@@ -46,6 +49,10 @@ __all__ = [
     "arrow_segments",
     "backbone_points",
     "tendon_polylines",
+    "polyline_segments",
+    "junctions",
+    "junction_rings",
+    "segment_groups",
     "sphere_wireframe",
     "rings",
     "tip_error",
@@ -257,6 +264,46 @@ def tendon_polylines(q, d=DEFAULT_D, n: int = 24) -> np.ndarray:
     return np.concatenate(lines, axis=0)
 
 
+def polyline_segments(polylines) -> np.ndarray:
+    """Polylines (K, n, 3) as the line segments joining their consecutive
+    points, (K (n - 1), 2, 3), polyline after polyline."""
+    lines = np.asarray(polylines, dtype=float)
+    if lines.ndim != 3 or lines.shape[-1] != 3 or lines.shape[1] < 2:
+        raise ValueError(f"polylines must have shape (K, n, 3) with n >= 2; got shape {lines.shape}")
+    return np.stack([lines[:, :-1], lines[:, 1:]], axis=2).reshape(-1, 2, 3)
+
+
+def junctions(n_segments: int) -> np.ndarray:
+    """The xi of the junctions between consecutive segments of an arm of
+    ``n_segments``: 1, 2, ..., N - 1 (none for one segment), (N - 1,)."""
+    n = int(n_segments)
+    if not 1 <= n <= kinematics.MAX_SEGMENTS:
+        raise ValueError(f"n_segments must be 1 to {kinematics.MAX_SEGMENTS}; got {n_segments!r}")
+    return np.arange(1.0, float(n))
+
+
+def junction_rings(q, d, radius: float, n_seg: int = 32) -> np.ndarray:
+    """Collars of ``radius`` around the backbone at every junction between
+    segments (:func:`junctions`), each in the plane normal to the backbone
+    there (:func:`rings`): (N - 1) n_seg line segments (K, 2, 3); (0, 2, 3)
+    for one segment."""
+    xi = junctions(kinematics.segment_count(q))
+    if len(xi) == 0:
+        return np.zeros((0, 2, 3))
+    centres = kinematics.position(q, xi, d).reshape(-1, 3)
+    normals = kinematics.tangent(q, xi, d).reshape(-1, 3)
+    return rings(centres, normals, radius, n_seg)
+
+
+def segment_groups(values) -> np.ndarray:
+    """Per-tendon values (3N,), base segment first, as one row of three per
+    segment, (N, 3). ValueError unless the length is a positive multiple of 3."""
+    v = np.asarray(values, dtype=float).reshape(-1)
+    if v.size == 0 or v.size % 3:
+        raise ValueError(f"per-tendon values must come three per segment; got {v.size}")
+    return v.reshape(-1, 3)
+
+
 def sphere_wireframe(radius: float, n_lat: int = 5, n_lon: int = 6, n_seg: int = 48) -> np.ndarray:
     """Circles on a sphere of ``radius`` about the origin as line segments
     (S, 2, 3): ``n_lat`` latitude circles (poles excluded) and ``n_lon``
@@ -300,9 +347,10 @@ def tip_error(tick) -> float:
     return float(np.linalg.norm(np.asarray(tick.tip_est) - np.asarray(tick.tip_true)))
 
 
-def repulsion_point(tick, d: float = DEFAULT_D) -> np.ndarray:
+def repulsion_point(tick, d=DEFAULT_D) -> np.ndarray:
     """Where the repulsive velocity of a tick's plan acts: the estimated
-    backbone point at the plan's ``active_xi`` (the estimated tip if none)."""
+    backbone point at the plan's ``active_xi`` (the estimated tip if none);
+    ``d`` a float or one per segment."""
     xi = tick.plan.active_xi
     if xi is None:
         return np.asarray(tick.tip_est, dtype=float).copy()
@@ -490,9 +538,10 @@ class Approach(NamedTuple):
     """Surface-to-surface clearance, m (negative: they overlap)."""
 
 
-def closest_approach(q, d: float, body_radius: float, paths, radii) -> Optional[Approach]:
+def closest_approach(q, d, body_radius: float, paths, radii) -> Optional[Approach]:
     """Where the obstacles' paths (M, S, 3) come closest to the body (tendon
-    lengths ``q``), or None without obstacles."""
+    lengths ``q`` (3N,), ``d`` a float or one per segment: every segment
+    counts), or None without obstacles."""
     from .geometry import clearances, closest_points
 
     paths = np.asarray(paths, dtype=float)
@@ -513,7 +562,7 @@ def closest_approach(q, d: float, body_radius: float, paths, radii) -> Optional[
 
 
 def approach_view(
-    q, d: float, approach: Approach, span: float, fov: float = 0.96, up=(0.0, 0.0, 1.0), view: Viewport = SQUARE
+    q, d, approach: Approach, span: float, fov: float = 0.96, up=(0.0, 0.0, 1.0), view: Viewport = SQUARE
 ):
     """A camera looking at the midpoint of an :class:`Approach` from
     :func:`approach_direction` and framing a sphere of diameter ``span``
@@ -538,8 +587,8 @@ PRESET_DIRECTIONS = {
 
 def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65, view: Viewport = SQUARE):
     """Camera poses (position, look_at, up) framing a scenario in the free
-    part of ``view`` (:func:`frame_points`): the arm (at tendon lengths
-    ``q``, default its q0), its target and every obstacle's path over the
+    part of ``view`` (:func:`frame_points`): the arm (every segment, at
+    tendon lengths ``q``, default its q0_all), its target and every obstacle's path over the
     duration. Keys: ``front``, ``side``, ``top``
     (:data:`PRESET_DIRECTIONS`), ``path`` (along the first moving obstacle's
     path: from where it starts towards where it ends; the front view when no
@@ -550,8 +599,8 @@ def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65, view:
     from .simulation import target_at
 
     robot = scenario.robot
-    q = np.asarray(robot.q0 if q is None else q, dtype=float)
-    body = backbone_points(q, robot.d, 16)
+    q = np.asarray(robot.q0_all if q is None else q, dtype=float)
+    body = backbone_points(q, robot.ds, 16)
     paths = obstacle_paths(scenario, samples)
     radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
     pad = float(robot.radius)
@@ -572,13 +621,13 @@ def camera_presets(scenario, q=None, fov: float = 0.96, samples: int = 65, view:
             up = (0.0, 0.0, 1.0) if abs(travel[2]) < 0.9 * length else (0.0, 1.0, 0.0)
             out["path"] = frame_points(allpts, travel, up, fov, view=view)
             break
-    near = closest_approach(q, robot.d, robot.radius, paths, radii)
+    near = closest_approach(q, robot.ds, robot.radius, paths, radii)
     if near is None:
         front = np.array(PRESET_DIRECTIONS["front"][0]) * math.cos(0.35) - np.array([0, 0, math.sin(0.35)])
         out["approach"] = out["front"]
         out["scenario"] = frame_points(allpts, front, (0.0, 0.0, 1.0), fov, view=view)
         return out
-    out["approach"] = approach_view(q, robot.d, near, 4.0 * (robot.radius + radii.max()), fov, view=view)
+    out["approach"] = approach_view(q, robot.ds, near, 4.0 * (robot.radius + radii.max()), fov, view=view)
     position, look_at, _ = out["approach"]
     out["scenario"] = frame_points(allpts, look_at - position, (0.0, 0.0, 1.0), fov, view=view)
     return out

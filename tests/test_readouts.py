@@ -25,9 +25,11 @@ def hand_built_tick(**changes):
         clearance_true=0.0123,
         collision=False,
         observability_cond=12.34,
+        observability_rank=3,
         q_true=np.array([0.1, 0.0995, 0.10125]),
         q_est=np.array([0.1001, 0.0994, 0.1012]),
         u=np.array([0.0015, -0.002, 0.0]),
+        u_planned=np.array([0.0015, -0.002, 0.0]),
         saturated=False,
         plan=SimpleNamespace(status="ok"),
     )
@@ -74,7 +76,7 @@ def test_readouts_of_a_hand_built_tick():
         "| NIS (windowed) | 2.50 · converged |",
         "| clearance | 12.3 mm |",
         "| collisions | 4 ticks |",
-        "| observability cond | 12.3 |",
+        "| observability | rank 3 of 3 · cond 12.3 |",
         "| tendons true (mm) | 100.00, 99.50, 101.25 |",
         "| tendons est. (mm) | 100.10, 99.40, 101.20 |",
         "| speeds (mm/s) | +1.50, -2.00, +0.00 |",
@@ -149,3 +151,60 @@ def test_clearance_is_clamped_to_its_range_and_has_zero_and_margin_lines():
     zero, margin = readouts.clearance_lines(t, 1.5)
     np.testing.assert_array_equal(zero, [0.0] * 4)
     np.testing.assert_array_equal(margin, [1.5] * 4)
+
+
+def two_segment_tick(**changes):
+    """A hand-built tick of a two-segment arm: segment 1 at 50, 49.5, 50.25 mm,
+    segment 2 at 51, 52, 53 mm; segment 2's third speed was clipped."""
+    fields = dict(
+        q_true=np.array([0.05, 0.0495, 0.05025, 0.051, 0.052, 0.053]),
+        q_est=np.array([0.0501, 0.0494, 0.0502, 0.0511, 0.0519, 0.0531]),
+        u=np.array([0.001, 0.0, -0.001, 0.002, -0.003, 0.02]),
+        u_planned=np.array([0.001, 0.0, -0.001, 0.002, -0.003, 0.025]),
+        saturated=True,
+        observability_rank=6,
+    )
+    fields.update(changes)
+    return hand_built_tick(**fields)
+
+
+def test_two_segments_list_six_tendons_grouped_by_segment_and_the_rank():
+    rows = readouts.tick_rows(two_segment_tick(), 0)
+    assert rows[5] == "| observability | rank 6 of 6 · cond 12.3 |"
+    assert rows[6:12] == (
+        "| segment 1 tendons true (mm) | 50.00, 49.50, 50.25 |",
+        "| segment 1 tendons est. (mm) | 50.10, 49.40, 50.20 |",
+        "| segment 1 speeds (mm/s) | +1.00, +0.00, -1.00 |",
+        "| segment 2 tendons true (mm) | 51.00, 52.00, 53.00 |",
+        "| segment 2 tendons est. (mm) | 51.10, 51.90, 53.10 |",
+        "| segment 2 speeds (mm/s) | +2.00, -3.00, +20.00 (saturated) |",  # only the clipped segment
+    )
+    assert rows[12].startswith("| target |") and rows[-1] == "| planner | heading for the target |"
+    # no warning at full rank, in the table or above the tabs
+    assert readouts.UNOBSERVABLE not in "\n".join(rows)
+    assert readouts.UNOBSERVABLE not in readouts.key_readouts(two_segment_tick())
+
+
+def test_a_tip_tracker_on_two_segments_warns_that_not_every_tendon_is_observable():
+    tick = two_segment_tick(observability_rank=3, observability_cond=float("inf"))
+    assert readouts.observability_words(tick) == "rank 3 of 6 · ⚠ the trackers cannot observe every tendon"
+    assert readouts.tick_rows(tick, 0)[5] == (
+        "| observability | rank 3 of 6 · ⚠ the trackers cannot observe every tendon · cond inf |"
+    )
+    key = readouts.key_readouts(tick).split("  \n")
+    assert len(key) == 3 and key[2] == "**⚠ the trackers cannot observe every tendon** (rank 3 of 6)"
+    # one segment at full rank: two lines, as before
+    assert len(readouts.key_readouts(hand_built_tick()).split("  \n")) == 2
+
+
+def test_plot_series_of_two_segments_have_six_tendons():
+    rows = [readouts.history_row(two_segment_tick(t=0.025 * k)) for k in range(5)]
+    _, _, _, q_true, q_est = readouts.plot_series(rows, every=1)
+    assert len(q_true) == len(q_est) == 6
+    np.testing.assert_allclose(q_true[5], [53.0] * 5)
+    np.testing.assert_allclose(q_est[3], [51.1] * 5)
+
+
+def test_tendon_rows_refuse_a_count_that_is_not_three_per_segment():
+    with pytest.raises(ValueError, match="three per segment; got 4"):
+        readouts.tendon_rows(hand_built_tick(q_true=np.zeros(4)))
