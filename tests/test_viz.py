@@ -315,3 +315,80 @@ def test_arrow_segments_lengthen_short_visible_arrows_to_min_shown():
     np.testing.assert_allclose(pts[0, 1], [0.01, 0, 0])  # lengthened, same direction
     np.testing.assert_allclose(pts[1, 1], [0, 0.05, 0])  # clamped
     assert list(vis) == [True, True, False]
+
+
+# ---- several segments ------------------------------------------------------------------------
+
+
+def bent_two_segments():
+    """Two 50 mm segments bent different ways (tendon lengths, m)."""
+    return np.array([0.048, 0.051, 0.0515, 0.052, 0.0495, 0.049])
+
+
+def test_polyline_segments_join_consecutive_points():
+    lines = np.arange(2 * 4 * 3, dtype=float).reshape(2, 4, 3)
+    segs = viz.polyline_segments(lines)
+    assert segs.shape == (6, 2, 3)
+    np.testing.assert_array_equal(segs[0], lines[0, :2])
+    np.testing.assert_array_equal(segs[2], lines[0, 2:])
+    np.testing.assert_array_equal(segs[3], lines[1, :2])  # the second polyline starts afresh
+    with pytest.raises(ValueError, match=r"polylines must have shape \(K, n, 3\)"):
+        viz.polyline_segments(np.zeros((2, 1, 3)))
+
+
+def test_junction_rings_circle_the_end_of_each_segment_but_the_last():
+    q = bent_two_segments()
+    rings = viz.junction_rings(q, D, 0.013, n_seg=24)
+    assert rings.shape == (24, 2, 3)
+    # the junction is segment 1's tip, from the single-segment closed form alone
+    junction = kinematics.position(q[:3], 1.0, D)
+    axis = kinematics.tangent(q[:3], 1.0, D)
+    pts = rings[:, 0]
+    np.testing.assert_allclose(np.linalg.norm(pts - junction, axis=1), 0.013, atol=1e-12)
+    np.testing.assert_allclose((pts - junction) @ axis, 0.0, atol=1e-12)  # in the plane normal to the backbone
+    assert viz.junction_rings(q[:3], D, 0.013).shape == (0, 2, 3)  # one segment: no junction
+    assert viz.junction_rings(np.full(9, 0.033), D, 0.013, n_seg=8).shape == (16, 2, 3)
+    np.testing.assert_array_equal(viz.junctions(3), [1.0, 2.0])
+    with pytest.raises(ValueError, match="n_segments must be 1 to 8; got 9"):
+        viz.junctions(9)
+
+
+def test_segment_groups_give_three_tendons_per_segment():
+    np.testing.assert_array_equal(viz.segment_groups(np.arange(6.0)), [[0, 1, 2], [3, 4, 5]])
+    with pytest.raises(ValueError, match="three per segment; got 5"):
+        viz.segment_groups(np.arange(5.0))
+
+
+def test_each_segments_tendons_run_along_its_own_segment():
+    q = bent_two_segments()
+    lines = viz.tendon_polylines(q, D, n=30)  # (6, 30, 3)
+    junction = kinematics.position(q[:3], 1.0, D)  # segment 1's tip, single-segment closed form
+    # segment 1's tendons end d from the junction, segment 2's start there
+    np.testing.assert_allclose(np.linalg.norm(lines[:3, -1] - junction, axis=1), D, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(lines[3:, 0] - junction, axis=1), D, atol=1e-12)
+    # each tendon's polyline is as long as its tendon (to the polyline's chord error)
+    lengths = np.linalg.norm(np.diff(lines, axis=1), axis=2).sum(axis=1)
+    np.testing.assert_allclose(lengths, q, rtol=2e-4)
+
+
+def test_camera_presets_frame_a_three_segment_arm_and_its_closest_approach():
+    from continuum.scenarios import load_scenario
+
+    sc = load_scenario("three-segment-mid-x")
+    robot = sc.robot
+    presets = viz.camera_presets(sc, fov=0.96)
+    q0 = np.asarray(robot.q0_all)
+    body = viz.backbone_points(q0, robot.ds, 8)
+    # the arm is three segments of 100/3 mm: its tip is 100 mm up (from the closed form: a straight arm)
+    np.testing.assert_allclose(body[-1], [0.0, 0.0, 0.1], atol=1e-12)
+    pts = np.vstack([viz.obstacle_paths(sc)[0], body])
+    for name in ("front", "side", "top", "path", "scenario"):
+        pos, look, _ = presets[name]
+        view = (look - pos) / np.linalg.norm(look - pos)
+        v = pts - pos
+        assert np.all(v @ view / np.linalg.norm(v, axis=1) >= np.cos(0.48) - 1e-9), name
+    # the closest approach of the obstacle's path (x at z = 50 mm, y = 3 mm) is mid-body, on segment 2
+    near = viz.closest_approach(q0, robot.ds, robot.radius, viz.obstacle_paths(sc), [0.005])
+    assert 1.0 < near.xi < 2.0
+    np.testing.assert_allclose(near.body_point, [0.0, 0.0, 0.1 * near.xi / 3.0], atol=1e-9)
+    assert near.clearance < 0  # it crosses the body
