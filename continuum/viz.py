@@ -325,21 +325,22 @@ def sphere_wireframe(radius: float, n_lat: int = 5, n_lon: int = 6, n_seg: int =
 def rings(centers, normals, radius: float, n_seg: int = 32) -> np.ndarray:
     """Circles of ``radius`` around ``centers`` (K, 3) in the planes with the
     given ``normals`` (K, 3) (the curve's tangents), as line segments
-    (K * n_seg, 2, 3), ring k's segments first."""
+    (K * n_seg, 2, 3), ring k's segments first. Each circle starts on the
+    normal's perpendicular of :func:`_unit_perpendicular` (x projected, or y)."""
     c = np.atleast_2d(np.asarray(centers, dtype=float))
     n = np.atleast_2d(np.asarray(normals, dtype=float))
     if c.shape[-1] != 3 or n.shape != c.shape:
         raise ValueError(f"centers and normals must both have shape (K, 3); got {c.shape} and {n.shape}")
-    out = np.empty((len(c), n_seg, 2, 3))
+    nk = n / np.linalg.norm(n, axis=1, keepdims=True)
+    ref = np.where((np.abs(nk[:, 0]) < 0.9)[:, None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])  # (K, 3)
+    u = ref - np.sum(ref * nk, axis=1, keepdims=True) * nk
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(nk, u)
     t = 2.0 * np.pi * np.arange(n_seg + 1) / n_seg
-    for k in range(len(c)):
-        nk = n[k] / np.linalg.norm(n[k])
-        u = _unit_perpendicular(nk)
-        v = np.cross(nk, u)
-        pts = c[k] + float(radius) * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v)
-        out[k, :, 0] = pts[:-1]
-        out[k, :, 1] = pts[1:]
-    return out.reshape(-1, 2, 3)
+    pts = c[:, None, :] + float(radius) * (
+        np.cos(t)[None, :, None] * u[:, None, :] + np.sin(t)[None, :, None] * v[:, None, :]
+    )
+    return np.stack([pts[:, :-1], pts[:, 1:]], axis=2).reshape(-1, 2, 3)
 
 
 def tip_error(tick) -> float:
