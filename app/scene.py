@@ -97,7 +97,8 @@ INITIAL_CAMERA: Dict[str, Any] = {
     "fov": 0.96,
 }
 
-N_POINTS = 24  # rings along the tube
+N_POINTS = 24  # rings along the tube of one segment
+MIN_SEGMENT_POINTS = 9  # rings along each segment of several, at least (8 steps of a constant-curvature arc)
 N_SIDES = 20  # vertices per ring
 GHOST_SCALE = 1.2  # the ghost is drawn slightly fatter so it wraps the truth
 TRAIL = 30  # measured tips kept in the trail
@@ -111,6 +112,15 @@ FOLLOW_PERIOD = 0.2  # s between camera moves of "follow the closest approach"
 RENDER_SETTLE = 0.3  # s for a browser to apply the hidden gizmos before it renders
 PANEL_PX = 335  # px: viser's "medium" control panel (20 em of 16 px) and its 15 px gap from the edge
 ASSUMED_IMAGE = (1280, 720)  # px: the browser image the initial camera frames for (a laptop's)
+
+
+def segment_points(n_segments: int) -> int:
+    """Rings per segment of an arm of ``n_segments``, the junction ring
+    shared: N_POINTS for one segment; for several, about N_POINTS over the
+    whole arm (so that a tick's cost hardly grows with N), and at least
+    MIN_SEGMENT_POINTS per segment."""
+    n = int(n_segments)
+    return max(MIN_SEGMENT_POINTS, -(-(N_POINTS - 1) // n) + 1) if n > 1 else N_POINTS
 
 
 def gizmo_scale(radius: float) -> float:
@@ -192,6 +202,8 @@ class SceneView:
         self.actions = actions
         _set_up_view(server)
         scene = server.scene
+        self.points = N_POINTS
+        """Rings per segment of the tubes and points per tendon (:func:`segment_points`)."""
         self._faces = viz.tube_faces(N_POINTS, N_SIDES)
         self.contact_rings = np.zeros(N_POINTS, bool)
         """Which rings of the true body touched an obstacle at the last update."""
@@ -243,6 +255,7 @@ class SceneView:
         if self.layout != (0, 0):
             self._remove_arm()
         self.layout = layout
+        self.points = segment_points(n)
         self._build_arm(np.asarray(robot.q0_all, dtype=float), 3 * n if n_psp is None else n_psp)
         self.rebuilds += 1
         return True
@@ -252,7 +265,7 @@ class SceneView:
         scene = self.server.scene
         robot = self.robot
         ds = robot.ds
-        pts = viz.backbone_points(q0, ds, N_POINTS)
+        pts = viz.backbone_points(q0, ds, self.points)
         self._faces = viz.tube_faces(len(pts), N_SIDES)
         self.contact_rings = np.zeros(len(pts), bool)
         self.truth = scene.add_mesh_simple(
@@ -331,14 +344,14 @@ class SceneView:
 
     def _tendon_segments(self, q) -> np.ndarray:
         """Every tendon as line segments, segment after segment (:func:`continuum.viz.tendon_polylines`)."""
-        return viz.polyline_segments(viz.tendon_polylines(q, self.robot.ds, N_POINTS))
+        return viz.polyline_segments(viz.tendon_polylines(q, self.robot.ds, self.points))
 
     def _tendon_colours(self) -> np.ndarray:
         """Each tendon's line segments in its colour (:func:`~app.palette.tendon_colour`:
         one family per tendon index, lighter toward the tip segment)."""
         n = self.n_segments
         colours = np.array([tendon_colour(i, k, n) for k in range(n) for i in range(3)], np.uint8)
-        return np.repeat(colours, N_POINTS - 1, axis=0)[:, None, :].repeat(2, axis=1)
+        return np.repeat(colours, self.points - 1, axis=0)[:, None, :].repeat(2, axis=1)
 
     def _ensure_psp(self, n: int) -> None:
         if n == self._n_psp:
@@ -529,10 +542,10 @@ class SceneView:
         """Assign this tick's state (call inside ``server.atomic()``)."""
         robot = self.robot
         d = robot.ds
-        truth_pts = viz.backbone_points(tick.q_true, d, N_POINTS)
+        truth_pts = viz.backbone_points(tick.q_true, d, self.points)
         self.truth.vertices = viz.tube_vertices(truth_pts, robot.radius, N_SIDES)
         self._show_contact(truth_pts, tick)
-        est_pts = viz.backbone_points(tick.q_est, d, N_POINTS)
+        est_pts = viz.backbone_points(tick.q_est, d, self.points)
         self.ghost.vertices = viz.tube_vertices(est_pts, robot.radius * GHOST_SCALE, N_SIDES)
         if self.junctions is not None and self.ghost_junctions is not None:
             self.junctions.points = viz.junction_rings(tick.q_true, d, robot.radius * JUNCTION_SCALE)

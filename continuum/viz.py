@@ -290,9 +290,8 @@ def junction_rings(q, d, radius: float, n_seg: int = 32) -> np.ndarray:
     xi = junctions(kinematics.segment_count(q))
     if len(xi) == 0:
         return np.zeros((0, 2, 3))
-    centres = kinematics.position(q, xi, d).reshape(-1, 3)
-    normals = kinematics.tangent(q, xi, d).reshape(-1, 3)
-    return rings(centres, normals, radius, n_seg)
+    T = kinematics.transform(q, xi, d).reshape(-1, 4, 4)  # the backbone's tangent is the frame's z axis
+    return rings(T[:, :3, 3], T[:, :3, 2], radius, n_seg)
 
 
 def segment_groups(values) -> np.ndarray:

@@ -11,7 +11,9 @@ lets it run ``--seconds`` of wall time and prints: the loop's iterations and
 late ticks (an iteration that ended after its next deadline,
 app.loop.LoopThread), the measured rate, and the cost of a tick: the
 simulation step and the scene update (mean, 95th percentile, largest, ms),
-and of a whole loop iteration.
+and of a whole loop iteration, in wall time and in the loop thread's own CPU
+time (what the iteration costs without the waits for a core that a loaded
+machine adds).
 """
 
 from __future__ import annotations
@@ -71,12 +73,14 @@ def main(argv=None) -> int:
     # keep every tick's times (the app keeps the last 200 for its read-out)
     app.step_times, app.scene_times = deque(), deque()
     iterations: list = []
+    cpu: list = []
     body = app.loop.body
 
     def timed() -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         body()
         iterations.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
 
     app.loop.body = timed
     for _ in range(max(0, args.obstacles - len(sc.obstacles))):
@@ -98,6 +102,7 @@ def main(argv=None) -> int:
         app.step_times.clear()
         app.scene_times.clear()
         iterations.clear()
+        cpu.clear()
         late0, ticks0, t0 = app.loop.late_ticks, app.ticks, time.monotonic()
         end = t0 + args.seconds
         while time.monotonic() < end:
@@ -107,7 +112,7 @@ def main(argv=None) -> int:
                 time.sleep(0.2)
         span = time.monotonic() - t0
         late, ticks = app.loop.late_ticks - late0, app.ticks - ticks0
-        steps, scenes, its = list(app.step_times), list(app.scene_times), list(iterations)
+        steps, scenes, its, its_cpu = list(app.step_times), list(app.scene_times), list(iterations), list(cpu)
         segments = app.sim.scenario.robot.n_segments
         obstacles = len(app.sim.obstacle_info())
         error = app.error
@@ -125,8 +130,19 @@ def main(argv=None) -> int:
     print(f"ticks {ticks} ({ticks / span:.1f}/s, target {1 / app.dt:.0f}), late ticks {late} ({share:.1f} %)")
     print("| part | mean (ms) | p95 (ms) | max (ms) |")
     print("|---|---|---|---|")
-    for name, xs in (("simulation step", steps), ("scene update", scenes), ("whole iteration", its)):
+    rows = (
+        ("simulation step", steps),
+        ("scene update", scenes),
+        ("whole iteration", its),
+        ("whole iteration, loop thread CPU", its_cpu),
+    )
+    for name, xs in rows:
         print(f"| {name} | {ms(xs):.2f} | {ms(xs, 0.95):.2f} | {1000 * max(xs, default=0.0):.2f} |")
+    try:
+        load = " ".join(Path("/proc/loadavg").read_text().split()[:3])
+        print(f"load average at the end: {load}")
+    except OSError:
+        pass
     if error:
         print(f"the app reported: {error}")
     return 0

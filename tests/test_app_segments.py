@@ -53,9 +53,19 @@ def wait_for(predicate, timeout=60.0, what="condition"):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def per_segment(n_segments: int) -> int:
+    """Rings per segment: 24 for one segment; about 24 over the whole arm for several, at least 9 each."""
+    return {1: 24, 2: 13, 3: 9, 8: 9}[n_segments]
+
+
 def rings(n_segments: int) -> int:
-    """Rings of the body tube: N_POINTS per segment, the junctions shared."""
-    return (scene_mod.N_POINTS - 1) * n_segments + 1
+    """Rings of the body tube: per_segment() per segment, the junctions shared."""
+    return (per_segment(n_segments) - 1) * n_segments + 1
+
+
+def test_rings_per_segment():
+    for n in (1, 2, 3, 8):
+        assert scene_mod.segment_points(n) == per_segment(n)
 
 
 def check_drawn(app, n: int) -> None:
@@ -75,8 +85,8 @@ def check_drawn(app, n: int) -> None:
     np.testing.assert_allclose(np.linalg.norm(ring - tip, axis=1), robot.radius, rtol=1e-5)  # sent as float32
     # every segment's three tendons: tendon i of segment k starts d_k from the backbone at xi = k - 1
     # and ends d_k from it at xi = k, in its colour family (lighter toward the tip)
-    segs = np.asarray(scene.tendons.points).reshape(3 * n, scene_mod.N_POINTS - 1, 2, 3)
-    colours = np.asarray(scene.tendons.colors).reshape(3 * n, scene_mod.N_POINTS - 1, 2, 3)
+    segs = np.asarray(scene.tendons.points).reshape(3 * n, per_segment(n) - 1, 2, 3)
+    colours = np.asarray(scene.tendons.colors).reshape(3 * n, per_segment(n) - 1, 2, 3)
     for k in range(n):
         start = kinematics.position(tick.q_true, float(k), robot.ds)
         end = kinematics.position(tick.q_true, float(k + 1), robot.ds)
