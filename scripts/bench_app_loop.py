@@ -83,6 +83,21 @@ def main(argv=None) -> int:
         cpu.append(time.thread_time() - c0)
 
     app.loop.body = timed
+    step_cpu: list = []
+    scene_cpu: list = []
+
+    def cpu_timed(fn, into):
+        def call(*a, **kw):
+            c0 = time.thread_time()
+            try:
+                return fn(*a, **kw)
+            finally:
+                into.append(time.thread_time() - c0)
+
+        return call
+
+    app.sim.step = cpu_timed(app.sim.step, step_cpu)
+    app.scene.update = cpu_timed(app.scene.update, scene_cpu)
     for _ in range(max(0, args.obstacles - len(sc.obstacles))):
         app.add_obstacle(EXTRA)
         app.iterate()  # applied on this thread before the loop starts
@@ -101,8 +116,8 @@ def main(argv=None) -> int:
         # measure from here: the first tick in this window
         app.step_times.clear()
         app.scene_times.clear()
-        iterations.clear()
-        cpu.clear()
+        for xs in (iterations, cpu, step_cpu, scene_cpu):
+            xs.clear()
         late0, ticks0, t0 = app.loop.late_ticks, app.ticks, time.monotonic()
         end = t0 + args.seconds
         while time.monotonic() < end:
@@ -113,6 +128,7 @@ def main(argv=None) -> int:
         span = time.monotonic() - t0
         late, ticks = app.loop.late_ticks - late0, app.ticks - ticks0
         steps, scenes, its, its_cpu = list(app.step_times), list(app.scene_times), list(iterations), list(cpu)
+        steps_cpu, scenes_cpu = list(step_cpu), list(scene_cpu)
         segments = app.sim.scenario.robot.n_segments
         obstacles = len(app.sim.obstacle_info())
         error = app.error
@@ -134,6 +150,8 @@ def main(argv=None) -> int:
         ("simulation step", steps),
         ("scene update", scenes),
         ("whole iteration", its),
+        ("simulation step, loop thread CPU", steps_cpu),
+        ("scene update, loop thread CPU", scenes_cpu),
         ("whole iteration, loop thread CPU", its_cpu),
     )
     for name, xs in rows:
