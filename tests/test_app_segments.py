@@ -160,7 +160,8 @@ def test_switching_one_three_one_segments_without_a_restart(tmp_path):
         check_drawn(app, 3)
         assert one[0]._impl.removed and one[1]._impl.removed  # the one-segment nodes are gone
         assert len(app.gui.plot_tendons.series) == 19 and len(app.gui.plot_tendons.data) == 19
-        assert app.gui.plot_tendons.order == order  # in the same place
+        assert app.gui.plot_tendons.order == order  # in the same place, in the Plots folder
+        assert app.gui.plot_tendons._impl.parent_container_id == app.gui.plots_folder._impl.uuid
         assert "rank 9 of 9" in app.gui.readouts.content
 
         app.reset()  # the same arm: nothing built again
