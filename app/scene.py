@@ -59,14 +59,14 @@ CONTACT = (230, 0, 0)
 SHELL = (150, 160, 190)
 V_ATT = (20, 170, 60)
 V_REP = (130, 50, 200)
-JUNCTION = (20, 40, 90)
-GHOST_JUNCTION = (170, 85, 0)
+JUNCTION = (15, 15, 15)
+GHOST_JUNCTION = (190, 95, 0)
 
 #: What the scene's colours mean, (colour, words), for the panel's (View folder) and the player's legend.
 LEGEND = (
     (TRUTH, "true arm"),
     (GHOST, "estimated arm (EKF, translucent)"),
-    (JUNCTION, "junction of two segments (true; orange ring: estimated)"),
+    (JUNCTION, "junction of two segments (black collar: true; dark orange ring: estimated)"),
     (CONTACT, "arm touching an obstacle (collision)"),
     (OBSTACLE, "obstacle (red while it touches)"),
     (SHELL, "rho0 influence shell"),
@@ -107,7 +107,8 @@ ARROW_MAX = 0.05  # m
 ARROW_MIN = 0.012  # m: any arrow drawn is at least this long (a readable head and shaft)
 GIZMO_PER_RADIUS = 1.5  # a gizmo's arrows reach 1.5 radii: less than the object's diameter
 CONTACT_SCALE = 1.04  # the contact overlay wraps the body
-JUNCTION_SCALE = 1.08  # the junction collars sit just outside the true body
+JUNCTION_SCALE = 1.45  # the true junction collars sit outside the ghost and the PSP collars
+GHOST_JUNCTION_SCALE = 1.25  # the estimated junction rings sit just outside the ghost
 FOLLOW_PERIOD = 0.2  # s between camera moves of "follow the closest approach"
 RENDER_SETTLE = 0.3  # s for a browser to apply the hidden gizmos before it renders
 PANEL_PX = 335  # px: viser's "medium" control panel (20 em of 16 px) and its 15 px gap from the edge
@@ -293,11 +294,11 @@ class SceneView:
         if self.n_segments > 1:
             self.junctions = scene.add_line_segments(
                 "/robot/truth/junctions", viz.junction_rings(q0, ds, robot.radius * JUNCTION_SCALE), JUNCTION,
-                thickness=3.0, thickness_units="screen",
+                thickness=4.5, thickness_units="screen",
             )  # fmt: skip
             self.ghost_junctions = scene.add_line_segments(
-                "/robot/estimate/junctions", viz.junction_rings(q0, ds, robot.radius * GHOST_SCALE), GHOST_JUNCTION,
-                thickness=2.0, thickness_units="screen",
+                "/robot/estimate/junctions", viz.junction_rings(q0, ds, robot.radius * GHOST_JUNCTION_SCALE),
+                GHOST_JUNCTION, thickness=2.5, thickness_units="screen",
             )  # fmt: skip
         self._n_psp = -1
         self.psp = None
@@ -549,7 +550,7 @@ class SceneView:
         self.ghost.vertices = viz.tube_vertices(est_pts, robot.radius * GHOST_SCALE, N_SIDES)
         if self.junctions is not None and self.ghost_junctions is not None:
             self.junctions.points = viz.junction_rings(tick.q_true, d, robot.radius * JUNCTION_SCALE)
-            self.ghost_junctions.points = viz.junction_rings(tick.q_est, d, robot.radius * GHOST_SCALE)
+            self.ghost_junctions.points = viz.junction_rings(tick.q_est, d, robot.radius * GHOST_JUNCTION_SCALE)
         self.tendons.visible = settings.show_tendons
         if settings.show_tendons:
             self.tendons.points = self._tendon_segments(tick.q_true)
