@@ -13,9 +13,11 @@ measurements behind each choice are in docs/safe-planner.md.
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -27,6 +29,7 @@ from .records import ObstacleState, obstacle_arrays
 __all__ = [
     "N_BODY_POINTS",
     "STATIC_SPEED",
+    "ROOM_MAX_SEGMENTS",
     "BarrierFamily",
     "HullFrame",
     "body_xi",
@@ -34,6 +37,9 @@ __all__ = [
     "sphere_family",
     "hull_frame",
     "hull_side",
+    "box_vertex_points",
+    "side_room",
+    "reachable_side",
     "hull_cross_section",
     "hull_family",
     "assemble_rows",
@@ -45,6 +51,9 @@ __all__ = [
 #: segment's end (5 mm apart on a 100 mm segment; closer than the 5 mm obstacle
 #: radius).
 N_BODY_POINTS = 20
+#: Most segments the hull's side choice checks the arm's room for
+#: (:func:`side_room` evaluates the 2^(3N) vertex poses of the tendon-length box).
+ROOM_MAX_SEGMENTS = 4
 #: Below this estimated speed an obstacle counts as static (no look-ahead), m/s.
 STATIC_SPEED = 1e-6
 
@@ -126,7 +135,7 @@ def hull_frame(vel) -> HullFrame:
     return HullFrame(speed=speed, v_hat=v_hat, side=side, up=up)
 
 
-def hull_side(a, c, d_par, beta, hull_stretch):
+def hull_side(a, c, d_par, beta, hull_stretch, room: Optional[np.ndarray] = None):
     """The side of the path each point is sent to, +-1 (K, M) along ``side``.
 
     a, c: the point's coordinates across the path along side and up; d_par
@@ -134,16 +143,82 @@ def hull_side(a, c, d_par, beta, hull_stretch):
     obstacle: the sign of the summed a of the points level with the path
     (|c| < beta) and ahead of it, so the whole body goes one way (it spans the
     path's height from its fixed base and cannot duck); each point its own
-    side when none is level, or with hull_stretch = 0."""
+    side when none is level, or with hull_stretch = 0.
+
+    ``room`` (M, 2), the arm's room on the + and - side of each path
+    (:func:`side_room`; barrier_rows passes it for N > 1 segments): where the
+    level points' side has no room (< 0) and the other side has more, the
+    obstacle's side is the other one (:func:`reachable_side`)."""
     if hull_stretch > 0.0:
         band = (np.abs(c) < beta[None, :]) & (d_par > 0.0)
         a_band = np.sum(np.where(band, a, 0.0), axis=0)
         s_side = np.where(np.any(band, axis=0), np.where(a_band >= 0.0, 1.0, -1.0), 0.0)  # (M,)
+        if room is not None:
+            s_side = reachable_side(s_side, room)
         return np.where(s_side[None, :] != 0.0, s_side[None, :], np.where(a >= 0.0, 1.0, -1.0))  # (K, M)
     return np.where(a >= 0.0, 1.0, -1.0)
 
 
-def hull_cross_section(diff, frame: HullFrame, R, hull_stretch):
+def reachable_side(s_side, room):
+    """The side of each obstacle's path the body is sent to, given its room.
+
+    s_side (M,): the level points' side (+-1, 0 when none is level); room
+    (M, 2): :func:`side_room` on the + and - side. A side with room >= 0 is
+    kept; a side without room is swapped for the other when that one has more
+    (the body cannot clear the path on a side its tendon-length box does not
+    reach, however the filter drives it)."""
+    here = np.where(s_side > 0.0, room[:, 0], room[:, 1])
+    there = np.where(s_side > 0.0, room[:, 1], room[:, 0])
+    swap = (s_side != 0.0) & (here < 0.0) & (there > here)
+    return np.where(swap, -s_side, s_side)
+
+
+@functools.lru_cache(maxsize=8)
+def _vertex_points(q_min_all, q_max_all, d, n):
+    """Backbone points (V, n N_BODY_POINTS, 3) of the V = 2^(3n) poses at the
+    vertices of the tendon-length box (cached per box)."""
+    Q = np.array(list(itertools.product(*zip(q_min_all, q_max_all))), dtype=float)
+    pts = kinematics.position(Q, body_xi(n), d)
+    pts.flags.writeable = False
+    return pts
+
+
+def box_vertex_points(robot: RobotParams) -> np.ndarray:
+    """The backbone points (body_xi) of every vertex pose of ``robot``'s
+    tendon-length box (each tendon at its q_min or q_max), (2^(3N), N N_BODY_POINTS, 3):
+    the arm's extreme bends, where its sideways reach is largest."""
+    d = offsets(robot)
+    d_key = d if isinstance(d, float) else tuple(d)
+    return _vertex_points(tuple(robot.q_min_all), tuple(robot.q_max_all), d_key, robot.n_segments)
+
+
+def side_room(vertex_pts, centres, frame: HullFrame, R, hull_stretch):
+    """The arm's room on either side of each obstacle's path, (M, 2) for the +
+    and - side (along ``frame.side``), m.
+
+    For every pose of ``vertex_pts`` (V, K, 3) (:func:`box_vertex_points`):
+    its side of the path line (centre c_j along v_hat_j) is the sign of the
+    summed offset a of its points within beta = hull_stretch R of the path's
+    height (the rule of :func:`hull_side`), its clearance the smallest distance
+    of its points from the line minus R. The room on a side is the largest
+    clearance of the poses on it (-inf when none is): negative, no pose in the
+    box clears the inflated path on that side."""
+    out = np.full((centres.shape[0], 2), -np.inf)
+    beta = float(hull_stretch) * R
+    for j in range(centres.shape[0]):
+        diff = vertex_pts - centres[j]
+        perp = diff - np.einsum("vki,i->vk", diff, frame.v_hat[j])[..., None] * frame.v_hat[j]
+        a = perp @ frame.side[j]
+        c = perp @ frame.up[j]
+        clear = np.min(np.sqrt(a * a + c * c), axis=1) - R[j]  # (V,)
+        a_band = np.sum(np.where(np.abs(c) < beta[j], a, 0.0), axis=1)
+        for col, on_side in ((0, a_band >= 0.0), (1, a_band < 0.0)):
+            if np.any(on_side):
+                out[j, col] = float(np.max(clear[on_side]))
+    return out
+
+
+def hull_cross_section(diff, frame: HullFrame, R, hull_stretch, room: Optional[np.ndarray] = None):
     """A point's coordinates in the hull's stretched cross-section.
 
     Returns (d_par (K, M) along the path, d_perp (K, M) across it, n_perp
@@ -152,7 +227,8 @@ def hull_cross_section(diff, frame: HullFrame, R, hull_stretch):
     so a point within beta of the path's height counts as level with it. On
     the chosen side s (:func:`hull_side`, a_s = s a >= 0) d_perp =
     sqrt(a_s^2 + c_ex^2); on the other side d_perp = |c_ex| - |a_s| (continuous
-    at a = 0, decreasing into the wrong side, gradient toward side s)."""
+    at a = 0, decreasing into the wrong side, gradient toward side s).
+    ``room``: passed to :func:`hull_side`."""
     v_hat, side, up = frame.v_hat, frame.side, frame.up
     d_par = np.einsum("kmi,mi->km", diff, v_hat)
     perp = diff - d_par[..., None] * v_hat[None, :, :]
@@ -160,7 +236,7 @@ def hull_cross_section(diff, frame: HullFrame, R, hull_stretch):
     c = np.einsum("kmi,mi->km", perp, up)
     beta = float(hull_stretch) * R  # (M,)
     c_ex = np.maximum(np.abs(c) - beta[None, :], 0.0) * np.sign(c)
-    s_pt = hull_side(a, c, d_par, beta, hull_stretch)
+    s_pt = hull_side(a, c, d_par, beta, hull_stretch, room)
     a_s = s_pt * a  # >= 0 on the chosen side
     a_pos = np.maximum(a_s, 0.0)
     w_side = s_pt[..., None] * side[None, :, :]  # (K, M, 3)
@@ -284,7 +360,10 @@ def barrier_rows(
     families = [sphere_family(diff, R)]
     frame = hull_frame(vel)
     if safety.lookahead > 0.0 and np.any(frame.speed > STATIC_SPEED):
-        d_par, d_perp, n_perp = hull_cross_section(diff, frame, R, safety.hull_stretch)
+        room = None
+        if 1 < robot.n_segments <= ROOM_MAX_SEGMENTS and safety.hull_stretch > 0.0:
+            room = side_room(box_vertex_points(robot), centres, frame, R, safety.hull_stretch)
+        d_par, d_perp, n_perp = hull_cross_section(diff, frame, R, safety.hull_stretch, room)
         families.append(hull_family(d_par, d_perp, n_perp, frame, R, safety))
     h_min = float(np.min(families[0].h))
     # the uncertainty margin only lowers h: no row can be active without this
