@@ -216,3 +216,55 @@ def test_safe_keeps_clearance_on_two_segment_crossings_with_the_state_known(inde
     assert out.collision_ticks == 0 and out.min_clearance > 0.0
     assert out.tip_error_final < 1e-3
     assert out.max_tip_deviation is not None
+
+
+# --------------------------------------------------------------------------
+# the hull's side when the tendon-length box has no room on one side
+
+
+def test_reachable_side_swaps_only_a_side_without_room_for_one_with_more():
+    s_side = np.array([1.0, 1.0, -1.0, -1.0, 0.0])
+    room = np.array(
+        [
+            [-0.001, 0.004],  # + has no room, - has: swap to -
+            [0.0005, 0.004],  # + has room: kept
+            [0.003, -0.002],  # - has no room, + has: swap to +
+            [-0.003, -0.002],  # neither has room, - has more: kept
+            [-0.001, 0.004],  # no level point: stays 0 (each point its own side)
+        ]
+    )
+    assert barriers.reachable_side(s_side, room).tolist() == [-1.0, 1.0, 1.0, -1.0, 0.0]
+
+
+def test_side_room_of_a_straight_pose_is_its_distance_from_the_path_minus_r():
+    # one pose: a vertical backbone on the z axis; the path runs along -x at height 0.05, offset y0
+    y0, R = 0.006, np.array([0.0185])
+    pts = np.stack([np.zeros(21), np.zeros(21), np.linspace(0.0, 0.1, 21)], axis=-1)[None]
+    frame = barriers.hull_frame(np.array([[-0.01, 0.0, 0.0]]))
+    room = barriers.side_room(pts, np.array([[0.08, y0, 0.05]]), frame, R, 1.0)
+    # side = v_hat x z = +y, so the backbone (y = 0 < y0) is on the - side; nearest point (0, 0, 0.05)
+    assert room[0, 0] == -np.inf
+    assert room[0, 1] == pytest.approx(y0 - R[0], abs=1e-12)
+
+
+def test_box_vertex_points_are_the_backbones_of_the_box_corners():
+    pts = barriers.box_vertex_points(TWO)
+    assert pts.shape == (2**6, 2 * barriers.N_BODY_POINTS, 3)
+    q_corner = np.array([0.04, 0.06, 0.04, 0.06, 0.06, 0.04])
+    # itertools.product order: tendon 0 varies slowest, (q_min, q_max) -> bit 0, 1
+    index = int("".join("0" if v == 0.04 else "1" for v in q_corner), 2)
+    expected = kinematics.position(q_corner, barriers.body_xi(2), (D, D))
+    np.testing.assert_allclose(pts[index], expected, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_three_segment_mid_x_at_the_offset_where_the_body_leaned_into_the_short_side_clears():
+    # the obstacle 3 mm off the straight backbone: the tip task leans the body past the path
+    # to +y, where no pose of the box clears it; before the room check 30 collision ticks
+    from continuum import scenarios
+
+    sc = scenarios.load_scenario("three-segment-mid-x")
+    obs = dataclasses.replace(sc.obstacles[0], position=(0.08, 0.003, 0.05))
+    out = crossings.run_known_state(dataclasses.replace(sc, obstacles=(obs,)))
+    assert out.collision_ticks == 0 and out.min_clearance > 0.0
+    assert out.tip_error_final < 1e-3
