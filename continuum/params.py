@@ -252,7 +252,8 @@ class SafetyParams:
     (along v_hat x (v_hat x z), vertical for horizontal travel), in units of the
     inflated radius R: a body point within hull_stretch R of the path's height
     counts as level with it, and every body point is sent to one side of the
-    path (the side of the level points' mean offset). 0: the round hull, each
+    path (the side of the level points' mean offset; for several segments the
+    other side when the tendon-length box has no room on that one). 0: the round hull, each
     point to its own side. See continuum.planning.barriers.hull_side and
     docs/safe-planner.md."""
     hull_lateral: bool = True

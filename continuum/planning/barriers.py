@@ -177,7 +177,7 @@ def reachable_side(s_side, room):
 def _vertex_points(q_min_all, q_max_all, d, n):
     """Backbone points (V, n N_BODY_POINTS, 3) of the V = 2^(3n) poses at the
     vertices of the tendon-length box (cached per box)."""
-    Q = np.array(list(itertools.product(*zip(q_min_all, q_max_all))), dtype=float)
+    Q = np.array(list(itertools.product(*zip(q_min_all, q_max_all, strict=True))), dtype=float)
     pts = kinematics.position(Q, body_xi(n), d)
     pts.flags.writeable = False
     return pts
@@ -334,7 +334,10 @@ def barrier_rows(
        safety.lookahead > 0: a point in a moving obstacle's path steps aside
        before it arrives instead of retreating ahead of it;
     3. its cross-section stretched by safety.hull_stretch and one side per
-       obstacle (:func:`hull_cross_section`, :func:`hull_side`);
+       obstacle (:func:`hull_cross_section`, :func:`hull_side`); for
+       1 < N <= ROOM_MAX_SEGMENTS the side is checked against the arm's room
+       on it (:func:`side_room` over :func:`box_vertex_points`,
+       :func:`reachable_side`);
     4. safety.hull_lateral: the side rows credit only motion across the path.
 
     Each family's rows are g^T (J u - v) >= -alpha h with the uncertainty
