@@ -207,9 +207,8 @@ def side_room(vertex_pts, centres, frame: HullFrame, R, hull_stretch):
     beta = float(hull_stretch) * R
     for j in range(centres.shape[0]):
         diff = vertex_pts - centres[j]
-        perp = diff - np.einsum("vki,i->vk", diff, frame.v_hat[j])[..., None] * frame.v_hat[j]
-        a = perp @ frame.side[j]
-        c = perp @ frame.up[j]
+        a = diff @ frame.side[j]  # side and up are orthogonal to v_hat: the across-path part
+        c = diff @ frame.up[j]
         clear = np.min(np.sqrt(a * a + c * c), axis=1) - R[j]  # (V,)
         a_band = np.sum(np.where(np.abs(c) < beta[j], a, 0.0), axis=1)
         for col, on_side in ((0, a_band >= 0.0), (1, a_band < 0.0)):
