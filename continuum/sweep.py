@@ -93,6 +93,8 @@ _INT_KEYS = {
     "hold_steps",
     "unconverged_steps",
     "dropout_steps",
+    "segments",
+    "observability_rank",
 }
 _STR_KEYS = {"scenario", "planner"}
 #: Largest chunk of runs one batch advances.
