@@ -18,25 +18,16 @@ from app.application import App
 from app.controls import PAPER_VALUES
 from app.loop import LoopThread
 from continuum.scenarios import load_scenario
+from tests import helpers
+from tests.helpers import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def wait_for(predicate, timeout=15.0, what="condition"):
-    """Poll until predicate() is true (a generous deadline, not a timing test)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
+    """helpers.wait_for with this module's deadline."""
+    helpers.wait_for(predicate, timeout, what)
 
 
 def ticks_after(app, n=3, timeout=15.0):

@@ -10,7 +10,6 @@ import dataclasses
 import json
 import math
 import socket
-import time
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from app.palette import TENDON_COLOURS, tendon_colour
 from continuum import kinematics
 from continuum.params import ObstacleSpec
 from continuum.scenarios import load_scenario
+from tests import helpers
 
 
 def free_port() -> int:
@@ -45,12 +45,8 @@ def iterate(app, n=1, plots=False):
 
 
 def wait_for(predicate, timeout=60.0, what="condition"):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
+    """helpers.wait_for with this module's deadline."""
+    helpers.wait_for(predicate, timeout, what, interval=0.05)
 
 
 def per_segment(n_segments: int) -> int:

@@ -9,9 +9,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import socket
 import threading
-import time
 
 import msgspec
 import numpy as np
@@ -24,22 +22,13 @@ from app.application import App
 from app.main import scenario_files
 from app.widgets import NumberField, VectorField, check_value, format_number, parse_number, parse_vector
 from continuum.scenarios import builtin_names, dump_scenario, load_scenario
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests import helpers
+from tests.helpers import free_port
 
 
 def wait_for(predicate, timeout=20.0, what="condition"):
-    """Poll until predicate() is true (a generous deadline, not a timing test)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
+    """helpers.wait_for with this module's deadline."""
+    helpers.wait_for(predicate, timeout, what)
 
 
 def iterations_after(app, n=3):

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import queue
-import socket
 import struct
 import subprocess
 import sys
@@ -38,24 +37,16 @@ from app.security import (
     validate_token,
 )
 from continuum.scenarios import load_scenario
+from tests import helpers
+from tests.helpers import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 PROTOCOL = f"viser-v{viser.__version__}"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def wait_for(predicate, timeout=20.0, what="condition"):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
+    """helpers.wait_for with this module's deadline."""
+    helpers.wait_for(predicate, timeout, what)
 
 
 def handshake(port, origin, path="/", cookie=None):
