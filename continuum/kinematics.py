@@ -173,7 +173,11 @@ def segment_ends(n: int) -> Tuple[float, ...]:
 def locate(xi, n: int):
     """Segment index k = min(floor(xi), n - 1) and local parameter xi - k of
     each backbone parameter xi in [0, n]; arrays of the shape of xi."""
-    xi = _as_xi(xi, n)
+    return _segment_and_local(_as_xi(xi, n), n)
+
+
+def _segment_and_local(xi, n: int):
+    """:func:`locate` of an already checked xi array."""
     k = np.minimum(np.floor(xi), n - 1).astype(int)
     return k, xi - k
 
@@ -512,7 +516,7 @@ def _points_on_segments(q, xi, ds, n):
     segment, local bend coordinates; xi as a 1-D array."""
     qs = _split(q)
     xi1 = np.atleast_1d(xi)
-    k, u = locate(xi1, n)
+    k, u = _segment_and_local(xi1, n)  # xi was checked by _segments_args
     R, o = _base_frames(qs, ds)
     a, b, s = _local_bend(qs, ds, k, u)
     return qs, xi1, k, u, R, o, (a, b, s)
