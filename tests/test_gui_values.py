@@ -258,6 +258,7 @@ def test_a_box_clamps_to_its_range_and_refuses_text(app, client):
     assert field.note.visible and "clamped to 20 1/s (max)" in field.note.content
     for bad in ("1e999", "nan", "2 mm", "two"):
         client.update(field.box, value=bad)
+        settled(app, client)  # the typed text has arrived before Enter is pressed
         client.submit(field)
         wait_for(lambda: field.box.value == "20 1/s" and "kept 20 1/s" in field.note.content, what=f"{bad!r} refused")
     settled(app, client)
