@@ -203,7 +203,8 @@ RULES: Mapping[str, Rule] = {
     "robot.q0": _TENDONS,
     "robot.q_min": _LENGTH,
     "robot.q_max": _LENGTH,
-    "robot.speed_max": Rule("real", 0.0, 10.0, lo_open=True, unit="m/s"),
+    # 1 um/s floor: a subnormal limit overflows the QP's scaling u / speed_max
+    "robot.speed_max": Rule("real", 1e-6, 10.0, unit="m/s"),
     "robot.process_sigma": Rule("real", 0.0, 0.01, unit="m"),
     "robot.segments": Rule("segments", size=MAX_SEGMENTS),
     "robot.segments.d": Rule("real", 1e-4, 0.5, unit="m"),
