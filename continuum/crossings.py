@@ -29,9 +29,10 @@ Not every crossing can be avoided by a 3-tendon arm: near the base the body
 barely moves sideways (the lateral reach shrinks like xi^2), so a head-on
 crossing at xi = 0.3 needs a curvature beyond the tendon-length limits.
 :func:`best_static_clearance` measures what the best single pose inside the
-tendon-length box could keep from the whole path; ``feasible_only=True`` draws
-again until it is at least ``margin`` (one segment only: the grid of poses grows
-like steps^(3N)).
+tendon-length box could keep from the whole path (a grid of poses for one
+segment, a quasi-random sample refined by Nelder-Mead for several: the grid
+would grow like steps^(3N)); ``feasible_only=True`` draws again until it is at
+least ``margin``, at most :data:`MAX_DRAWS_PER_CROSSING` draws per crossing.
 
 :func:`run_known_state` runs a crossing's closed loop with the planner given
 the true tendon lengths (no estimator), for any number of segments: what a
@@ -51,6 +52,8 @@ from .params import ObstacleSpec, RobotParams, Scenario, TargetSpec, Vec3
 
 __all__ = [
     "CROSSING_TARGET",
+    "MAX_CROSSINGS",
+    "MAX_DRAWS_PER_CROSSING",
     "Crossing",
     "target_tendons",
     "crossing_scenario",
@@ -62,6 +65,13 @@ __all__ = [
 
 #: The fixed target of the crossings (the built-in obstacle scenarios' target), m.
 CROSSING_TARGET = (0.01, 0.01, 0.097)
+#: Most crossings one call draws (about 60 ms each with ``feasible_only``).
+MAX_CROSSINGS = 10_000
+#: With ``feasible_only``, random_crossings gives up after this many draws per
+#: crossing asked for (the default arm keeps about 9 in 10).
+MAX_DRAWS_PER_CROSSING = 20
+#: Poses of the quasi-random sample of :func:`best_static_clearance` for several segments.
+STATIC_SAMPLES = 4096
 
 
 @dataclass(frozen=True)
@@ -183,29 +193,54 @@ def crossing_scenario(
     )
 
 
-def best_static_clearance(scenario: Scenario, steps: int = 17) -> float:
-    """The largest clearance any single pose in the tendon-length box keeps from
-    the obstacle's whole path (its segment from the start to the end of the
-    run), m: a grid of ``steps``^3 tendon lengths (2.5 mm apart for 17), 33
-    backbone points each. (A Nelder-Mead refinement of the best grid poses
-    changed none of 200 verdicts, so it is not done.)
+def _path_clearance(q, xi, d, a, b, robot: RobotParams, obstacle: ObstacleSpec):
+    """Clearance of the poses q (..., 3N) from the obstacle's path a-b: the
+    smallest over the backbone points at xi, m (...)."""
+    return np.min(_segment_distance(kinematics.position(q, xi, d), a, b), axis=-1) - robot.radius - obstacle.radius
 
-    Negative: no pose clears the path, so the crossing can only be survived,
-    if at all, by getting out of the way and back in time. Obstacles with
-    constant velocity only (the crossings' kind). One segment only (ValueError
-    otherwise: the grid would have steps^(3N) poses)."""
+
+def best_static_clearance(scenario: Scenario, steps: int = 17) -> float:
+    """The largest clearance a single pose in the tendon-length box keeps from
+    the obstacle's whole path (its segment from the start to the end of the
+    run), m, as found by a search: a lower bound of the best (some pose clears
+    the path by it).
+
+    One segment: a grid of ``steps``^3 tendon lengths (2.5 mm apart for 17),
+    33 backbone points each (a Nelder-Mead refinement of the best grid poses
+    changed none of 200 verdicts, so it is not done). N segments: the grid
+    would have steps^(3N) poses, so :data:`STATIC_SAMPLES` scrambled Sobol
+    poses (fixed seed: the same answer every call), 32N + 1 backbone points,
+    then Nelder-Mead inside the box from the best of them.
+
+    Negative: no pose found clears the path, so the crossing can only be
+    survived, if at all, by getting out of the way and back in time. Obstacles
+    with constant velocity only (the crossings' kind)."""
     robot = scenario.robot
-    if robot.n_segments != 1:
-        raise ValueError(f"best_static_clearance covers one segment; the robot has {robot.n_segments}")
     obs = scenario.obstacles[0]
     a = np.asarray(obs.position, dtype=float)
     b = a + np.asarray(obs.velocity, dtype=float) * scenario.duration
-    g = np.linspace(robot.q_min, robot.q_max, steps)
-    Q = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
-    xi = np.linspace(0.0, 1.0, 33)
-    pts = kinematics.position(Q, xi, robot.d)  # (B, 33, 3)
-    clear = np.min(_segment_distance(pts, a, b), axis=-1) - robot.radius - obs.radius
-    return float(np.max(clear))
+    if robot.n_segments == 1:
+        g = np.linspace(robot.q_min, robot.q_max, steps)
+        Q = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+        return float(np.max(_path_clearance(Q, np.linspace(0.0, 1.0, 33), robot.d, a, b, robot, obs)))
+    from scipy.optimize import minimize
+    from scipy.stats import qmc
+
+    n, d = robot.n_segments, robot.ds
+    lo, hi = np.asarray(robot.q_min_all, dtype=float), np.asarray(robot.q_max_all, dtype=float)
+    xi = np.linspace(0.0, float(n), 32 * n + 1)
+    Q = qmc.scale(qmc.Sobol(3 * n, scramble=True, seed=0).random(STATIC_SAMPLES), lo, hi)
+    clear = _path_clearance(Q, xi, d, a, b, robot, obs)
+    best = int(np.argmax(clear))
+    res = minimize(
+        lambda q: -float(_path_clearance(np.clip(q, lo, hi), xi, d, a, b, robot, obs)),
+        Q[best],
+        method="Nelder-Mead",
+        bounds=list(zip(lo, hi, strict=True)),
+        options={"xatol": 1e-5, "fatol": 1e-6, "maxfev": 600},
+    )
+    refined = float(_path_clearance(np.clip(res.x, lo, hi), xi, d, a, b, robot, obs))
+    return max(float(clear[best]), refined)
 
 
 def random_crossings(
@@ -225,12 +260,23 @@ def random_crossings(
 
     Each scenario's own ``seed`` (the EKF's initial estimate, the sensor noise)
     is drawn from the same generator. With ``feasible_only`` a crossing whose
-    :func:`best_static_clearance` is below ``margin`` is drawn again (the
-    number of redraws is not bounded by n; each draw is independent).
+    :func:`best_static_clearance` is below ``margin`` is drawn again (each
+    draw is independent); ValueError after :data:`MAX_DRAWS_PER_CROSSING`
+    draws per crossing, and for n outside [0, :data:`MAX_CROSSINGS`].
     """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n <= MAX_CROSSINGS:
+        raise ValueError(f"the number of crossings must be a whole number in [0, {MAX_CROSSINGS}]; got {n!r}")
     rng = np.random.default_rng(seed)
     out: List[Scenario] = []
+    draws = 0
     while len(out) < n:
+        if feasible_only and draws >= MAX_DRAWS_PER_CROSSING * n:
+            raise ValueError(
+                f"only {len(out)} of {draws} random crossings leave a pose that clears the obstacle's path by "
+                f"{margin * 1e3:g} mm ({n} asked for): this arm has too little room; draw them all "
+                "(feasible_only=False, --all-crossings) or give the arm more"
+            )
+        draws += 1
         c = Crossing(
             xi=float(rng.uniform(xi_range[0], xi_range[1])),
             heading=float(rng.uniform(0.0, 2.0 * math.pi)),

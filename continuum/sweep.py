@@ -56,6 +56,7 @@ import numpy as np
 from . import scenarios as scenario_files
 from .batch import run_batch, shape_key, steps_of
 from .params import PLANNERS, Scenario
+from .validation import MAX_SEED
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -69,6 +70,7 @@ __all__ = [
     "parse_grid",
     "parse_seeds",
     "apply_grid_point",
+    "grid_scenarios",
     "plan_runs",
     "make_chunks",
     "run_chunk",
@@ -99,6 +101,13 @@ _INT_KEYS = {
 _STR_KEYS = {"scenario", "planner"}
 #: Largest chunk of runs one batch advances.
 MAX_CHUNK = 4096
+#: Most values one ``--grid`` axis may have.
+MAX_AXIS_VALUES = 10_000
+#: Most grid points of one sweep (each is validated as a scenario file, ~10 ms).
+MAX_GRID_POINTS = 100_000
+#: Most runs of one sweep (every run is planned in memory before the first
+#: starts, about 1 kB each); split a larger study with ``--seeds A:B``.
+MAX_RUNS = 1_000_000
 #: Seconds between progress lines when stderr is not a terminal.
 PROGRESS_EVERY_S = 5.0
 PROGRESS_TTY_EVERY_S = 0.2
@@ -162,8 +171,11 @@ def parse_grid(text: str) -> GridAxis:
             raise SweepError(f"{what}: a range is lo:hi:n or lo:hi:n:log; got {spec!r}")
         lo, hi = (float(_number(p, what)) for p in parts[:2])
         n = _number(parts[2], what)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise SweepError(f"{what}: the number of values n must be a whole number >= 1; got {parts[2].strip()!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_AXIS_VALUES:
+            raise SweepError(
+                f"{what}: the number of values n must be a whole number in [1, {MAX_AXIS_VALUES}]; "
+                f"got {parts[2].strip()!r}"
+            )
         if log:
             if not (lo > 0.0 and hi > 0.0):
                 raise SweepError(f"{what}: a log range needs lo > 0 and hi > 0; got {lo!r}:{hi!r}")
@@ -174,6 +186,8 @@ def parse_grid(text: str) -> GridAxis:
         values = tuple(float(f"{v:.12g}") for v in points)
     else:
         items = spec.split(",")
+        if len(items) > MAX_AXIS_VALUES:
+            raise SweepError(f"{what}: at most {MAX_AXIS_VALUES} values; got {len(items)}")
         if any(not item.strip() for item in items):
             raise SweepError(f"{what}: empty value in the list {spec!r}")
         values = tuple(_number(item, what) for item in items)
@@ -200,10 +214,12 @@ def parse_seeds(text: str) -> Tuple[int, ...]:
         a, b = whole(parts[0]), whole(parts[1])
         if a < 0 or b <= a:
             raise SweepError(f"--seeds {text}: need 0 <= A < B")
+        if b > MAX_SEED or b - a > MAX_RUNS:
+            raise SweepError(f"--seeds {text}: need B <= {MAX_SEED} and at most {MAX_RUNS} seeds")
         return tuple(range(a, b))
     n = whole(text)
-    if n < 1:
-        raise SweepError(f"--seeds: N must be >= 1; got {n}")
+    if not 1 <= n <= MAX_RUNS:
+        raise SweepError(f"--seeds: N must be in [1, {MAX_RUNS}]; got {n}")
     return tuple(range(n))
 
 
@@ -275,6 +291,18 @@ def _crossing_run(point_scenario: Scenario, crossing: Scenario, seed: Optional[i
     )
 
 
+def grid_scenarios(base: Scenario, source: str, axes: Sequence[GridAxis]) -> List[Tuple[tuple, Scenario]]:
+    """(grid values, validated scenario) of every grid point, in grid order
+    (ScenarioError for the first that is not a valid scenario)."""
+    keys = [a.key for a in axes]
+    if len(set(keys)) != len(keys):
+        raise SweepError(f"--grid: a key is given twice ({', '.join(keys)})")
+    return [
+        (tuple(point), apply_grid_point(base, source, list(zip(keys, point, strict=True))))
+        for point in itertools.product(*[a.values for a in axes])
+    ]
+
+
 def plan_runs(
     base: Scenario,
     source: str,
@@ -282,18 +310,16 @@ def plan_runs(
     planners: Sequence[str],
     seeds: Optional[Sequence[int]] = None,
     crossings: Optional[Sequence[Scenario]] = None,
+    points: Optional[Sequence[Tuple[tuple, Scenario]]] = None,
 ) -> List[Run]:
     """Every run of the sweep, each scenario validated (ScenarioError for the
-    first grid point that is not a valid scenario)."""
+    first grid point that is not a valid scenario); ``points``: the
+    :func:`grid_scenarios` already validated."""
     for p in planners:
         if p not in PLANNERS:
             raise SweepError(f"--planner: must be one of {', '.join(PLANNERS)}; got {p!r}")
-    keys = [a.key for a in axes]
-    if len(set(keys)) != len(keys):
-        raise SweepError(f"--grid: a key is given twice ({', '.join(keys)})")
     runs: List[Run] = []
-    for point in itertools.product(*[a.values for a in axes]):
-        point_sc = apply_grid_point(base, source, list(zip(keys, point, strict=True)))
+    for point, point_sc in grid_scenarios(base, source, axes) if points is None else points:
         for planner in planners:
             if crossings:
                 for ci, cr in enumerate(crossings):
@@ -563,9 +589,23 @@ def _label(value) -> str:
     return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
+#: A heat map's cells carry their value, and every row and column its label,
+#: up to this many rows or columns; beyond it labels are thinned and cells left bare.
+PICTURE_LABELS = 25
+#: Largest heat map, inches (100 dpi).
+PICTURE_MAX_IN = (16.0, 12.0)
+
+
+def _tick_positions(n: int) -> range:
+    """Every tick up to PICTURE_LABELS values, else an evenly thinned subset."""
+    return range(0, n, max(1, math.ceil(n / PICTURE_LABELS)))
+
+
 def write_pictures(out_dir: Path, summary: List[dict], axes: Sequence[GridAxis], planners: Sequence[str]) -> List[Path]:
     """Heat maps (2-D grid: collision rate and worst clearance per planner) or
-    line plots (1-D grid: all planners); nothing for other grids. Returns the files."""
+    line plots (1-D grid: all planners); nothing for other grids. Axes with a
+    single value do not count (a 500 x 1 grid is drawn as a line). Returns the files."""
+    axes = [a for a in axes if len(a.values) > 1]
     if len(axes) not in (1, 2) or not summary:
         return []
     import matplotlib
@@ -607,14 +647,17 @@ def write_pictures(out_dir: Path, summary: List[dict], axes: Sequence[GridAxis],
                 if r["planner"] != planner or r[key] is None:
                     continue
                 grid[ay.values.index(r[ay.key]), ax_.values.index(r[ax_.key])] = r[key] * scale
-            fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(ax_.values), 1.2 + 0.6 * len(ay.values)))
+            ny, nx = len(ay.values), len(ax_.values)
+            size = (min(1.0 + 0.9 * nx, PICTURE_MAX_IN[0]), min(1.2 + 0.6 * ny, PICTURE_MAX_IN[1]))
+            fig, ax = plt.subplots(figsize=size)
             cmap = "Reds" if key == "collision_rate" else "RdYlGn"
             # collision rate on [0, 1]; clearance on a scale symmetric about 0 (red: contact)
             lim = float(np.nanmax(np.abs(grid))) if np.any(np.isfinite(grid)) else 1.0
             vmin, vmax = (0.0, 1.0) if key == "collision_rate" else (-lim, lim)
             im = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
-            for i in range(grid.shape[0]):
-                for j in range(grid.shape[1]):
+            annotate = ny <= PICTURE_LABELS and nx <= PICTURE_LABELS
+            for i in range(ny if annotate else 0):
+                for j in range(nx):
                     if np.isfinite(grid[i, j]):
                         level = float(im.norm(float(grid[i, j])))  # type: ignore[arg-type]  # Normalize returns a scalar for a scalar
                         dark = level > 0.6 if key == "collision_rate" else (level < 0.2 or level > 0.8)
@@ -627,8 +670,9 @@ def write_pictures(out_dir: Path, summary: List[dict], axes: Sequence[GridAxis],
                             fontsize=8,
                             color="white" if dark else "black",
                         )
-            ax.set_xticks(range(len(ax_.values)), [_label(v) for v in ax_.values], rotation=45)
-            ax.set_yticks(range(len(ay.values)), [_label(v) for v in ay.values])
+            xt, yt = _tick_positions(nx), _tick_positions(ny)
+            ax.set_xticks(list(xt), [_label(ax_.values[j]) for j in xt], rotation=45)
+            ax.set_yticks(list(yt), [_label(ay.values[i]) for i in yt])
             ax.set_xlabel(ax_.key)
             ax.set_ylabel(ay.key)
             ax.set_title(f"{planner}: {label}")
@@ -751,15 +795,22 @@ def run_sweep(
     if n_crossings is not None and (not isinstance(n_crossings, int) or n_crossings < 1):
         raise SweepError(f"--crossings: must be a whole number >= 1; got {n_crossings!r}")
     planners = list(dict.fromkeys(planners or [base.planner]))
-    plan_runs(base, source, axes, planners, None, None)  # every grid point checked before the crossings are drawn
+    _check_size(axes, planners, seeds, n_crossings)
+    for p in planners:
+        if p not in PLANNERS:
+            raise SweepError(f"--planner: must be one of {', '.join(PLANNERS)}; got {p!r}")
+    points = grid_scenarios(base, source, axes)  # every grid point checked before the crossings are drawn
     crossing_list = None
     if n_crossings:
         from . import crossings
 
-        crossing_list = crossings.random_crossings(
-            crossing_seed, n=n_crossings, feasible_only=feasible_only, robot=base.robot
-        )
-    runs = plan_runs(base, source, axes, planners, seeds, crossing_list)
+        try:
+            crossing_list = crossings.random_crossings(
+                crossing_seed, n=n_crossings, feasible_only=feasible_only, robot=base.robot
+            )
+        except ValueError as exc:
+            raise SweepError(f"--crossings {n_crossings}: {exc}") from None
+    runs = plan_runs(base, source, axes, planners, seeds, crossing_list, points=points)
     total_steps = sum(steps_of(r.scenario) for r in runs)
 
     out = Path(out_dir)
@@ -867,6 +918,24 @@ def _run_row(run: Run, metrics_row: dict, axes) -> dict:
         if k not in row:
             row[k] = v
     return row
+
+
+def _check_size(axes, planners, seeds, n_crossings) -> None:
+    """SweepError before anything is built when the sweep is larger than
+    MAX_GRID_POINTS grid points or MAX_RUNS runs."""
+    from .crossings import MAX_CROSSINGS
+
+    if n_crossings is not None and n_crossings > MAX_CROSSINGS:
+        raise SweepError(f"--crossings: at most {MAX_CROSSINGS}; got {n_crossings}")
+    n_points = math.prod(len(a.values) for a in axes)
+    if n_points > MAX_GRID_POINTS:
+        raise SweepError(f"--grid: the grid has {n_points:,} points; at most {MAX_GRID_POINTS:,} in one sweep")
+    n_runs = n_points * len(planners) * (n_crossings or 1) * (len(seeds) if seeds else 1)
+    if n_runs > MAX_RUNS:
+        raise SweepError(
+            f"the sweep would have {n_runs:,} runs; at most {MAX_RUNS:,} in one sweep "
+            "(split it, e.g. with --seeds A:B, into sweeps of their own --out)"
+        )
 
 
 def _product_text(axes, planners, crossing_list, seeds) -> str:

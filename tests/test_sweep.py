@@ -84,8 +84,10 @@ def test_grid_list_linear_and_log():
     ("field.eta=1,abc", "'abc' is not a number"),
     ("field.eta=1,nan", "not a finite number"),
     ("field.eta=1:2", "a range is lo:hi:n"),
-    ("field.eta=1:2:0", "n must be a whole number >= 1"),
-    ("field.eta=1:2:2.5", "n must be a whole number >= 1"),
+    ("field.eta=1:2:0", r"n must be a whole number in \[1, 10000\]"),
+    ("field.eta=1:2:2.5", r"n must be a whole number in \[1, 10000\]"),
+    ("field.eta=0:1:10001", r"n must be a whole number in \[1, 10000\]; got '10001'"),
+    ("field.eta=" + ",".join(str(i) for i in range(10001)), "at most 10000 values; got 10001"),
     ("field.eta=0:1:3:log", "log range needs lo > 0"),
     ("field.eta=1:2:3:lin", "a range is lo:hi:n"),
     ("field.eta=1,1", "values repeat"),
@@ -101,7 +103,7 @@ def test_grid_spec_errors(text, message):
 def test_seeds():
     assert sweep.parse_seeds("3") == (0, 1, 2)
     assert sweep.parse_seeds("2:5") == (2, 3, 4)
-    for text, message in (("0", "N must be >= 1"), ("5:2", "0 <= A < B"), ("x", "not a whole number"),
+    for text, message in (("0", r"N must be in \[1, 1000000\]"), ("5:2", "0 <= A < B"), ("x", "not a whole number"),
                           ("1:2:3", "expected N or A:B")):
         with pytest.raises(sweep.SweepError, match=message):
             sweep.parse_seeds(text)
@@ -129,7 +131,7 @@ def test_bad_grid_exits_2_with_one_line_and_runs_nothing(scenario_file, tmp_path
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--seeds", "0"], "--seeds: N must be >= 1"),
+    (["--seeds", "0"], "--seeds: N must be in [1, 1000000]"),
     (["--workers", "0"], "--workers"),
     (["--planner", "fast"], "--planner"),
     (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler needs --backend dask"),
@@ -317,3 +319,43 @@ def test_all_crossings_keeps_the_infeasible_ones(tmp_path):
     drawn = crossings.random_crossings(1, n=1, feasible_only=False)[0]
     assert row["scenario"] == drawn.name and int(row["seed"]) == drawn.seed
     assert json.loads((out_dir / "sweep.json").read_text())["feasible_only"] is False
+
+
+# ---- size limits and large grids -------------------------------------------------
+
+@pytest.mark.parametrize("argv, message", [
+    (["--grid", "field.eta=0:1e-3:400", "--grid", "field.rho0=0.01:0.2:300"],
+     r"the grid has 120,000 points; at most 100,000"),
+    (["--grid", "field.eta=0:1e-3:1000", "--seeds", "1001"], r"1,001,000 runs; at most 1,000,000"),
+    (["--crossings", "10001"], r"--crossings: at most 10000; got 10001"),
+    (["--seeds", "0:1000001"], r"at most 1000000 seeds"),
+    (["--seeds", "1000001"], r"--seeds: N must be in \[1, 1000000\]"),
+])
+def test_a_sweep_too_large_is_refused_before_anything_is_built(scenario_file, tmp_path, argv, message):
+    out_dir = tmp_path / "out"
+    status, _, err = run_cli(scenario_file, *argv, "--out", out_dir)
+    assert status == 2 and len(err.splitlines()) == 1 and re.search(message, err), err
+    assert not out_dir.exists()
+
+
+def test_crossings_no_arm_can_clear_are_refused_in_one_line(tmp_path):
+    fat = tmp_path / "fat.toml"
+    fat.write_text("[robot]\nradius = 0.2\n")
+    status, _, err = run_cli(fat, "--crossings", "2", "--planner", "none", "--out", tmp_path / "out")
+    assert status == 2 and len(err.splitlines()) == 1, err
+    assert re.search(r"--crossings 2: only 0 of 40 random crossings leave a pose", err), err
+
+
+def test_a_long_single_valued_axis_is_drawn_as_a_line_of_bounded_size(scenario_file, tmp_path):
+    out_dir = tmp_path / "out"
+    status, _, err = run_cli(scenario_file, "--grid", "field.eta=0:1e-7:60", "--grid", "duration=0.05",
+                             "--planner", "none", "--out", out_dir)
+    assert status == 0, err
+    assert (out_dir / "collision_rate.png").exists() and not (out_dir / "collision_rate_none.png").exists()
+    wide = tmp_path / "wide"
+    status, _, err = run_cli(scenario_file, "--grid", "field.eta=0:1e-7:60", "--grid", "field.c=1,2",
+                             "--grid", "duration=0.025", "--planner", "none", "--out", wide)
+    assert status == 0, err
+    png = (wide / "collision_rate_none.png").read_bytes()
+    width, height = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+    assert width <= 1600 and height <= 1200, (width, height)
