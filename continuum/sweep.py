@@ -466,9 +466,19 @@ def _parse_cell(key: str, text: str):
     return float(text)
 
 
-def read_runs(path: Path, columns: Sequence[str], grid_keys: Sequence[str], n_runs: int) -> List[dict]:
-    """The complete rows of a runs.csv (a last line cut by an interruption and
-    rows that do not parse are dropped). Grid values stay as written."""
+def _identity(run: Run) -> tuple:
+    """What a runs.csv row must say of its run: grid values as written, planner, seed, crossing."""
+    return tuple(format_value(v) for v in run.point) + (run.planner, run.seed, run.crossing)
+
+
+def read_runs(
+    path: Path, columns: Sequence[str], grid_keys: Sequence[str], n_runs: int, runs: Optional[Sequence[Run]] = None
+) -> List[dict]:
+    """The complete rows of a runs.csv. Dropped (so run again): a last line
+    cut by an interruption, rows that do not parse, hold a number that is not
+    finite (the engine writes none), repeat a run, or (given the sweep's
+    ``runs``) do not match their run's grid values, planner, seed and
+    crossing. Grid values stay as written."""
     rows = []
     seen = set()
     text = path.read_text()
@@ -485,8 +495,13 @@ def read_runs(path: Path, columns: Sequence[str], grid_keys: Sequence[str], n_ru
             row = {c: (v if c in grid_keys else _parse_cell(c, v)) for c, v in zip(columns, cells, strict=True)}
         except (ValueError, StopIteration, csv.Error):
             continue
+        if any(isinstance(v, float) and not math.isfinite(v) for v in row.values()):
+            continue
         rid = row["run"]
         if not isinstance(rid, int) or not (0 <= rid < n_runs) or rid in seen:
+            continue
+        said = tuple(row[k] for k in grid_keys) + (row["planner"], row["seed"], row["crossing"])
+        if runs is not None and said != _identity(runs[rid]):
             continue
         seen.add(rid)
         rows.append(row)
@@ -631,7 +646,8 @@ def write_pictures(out_dir: Path, summary: List[dict], axes: Sequence[GridAxis],
                 ax.axhline(0.0, color="k", lw=0.8)
             ax.set_xlabel(ax0.key)
             ax.set_ylabel(label)
-            ax.legend()
+            if ax.get_legend_handles_labels()[0]:  # no planner has a value: no obstacle, no clearance
+                ax.legend()
             ax.grid(True, alpha=0.3)
             fig.tight_layout()
             path = out_dir / f"{key.replace('_m', '')}.png"
@@ -831,7 +847,7 @@ def run_sweep(
             if old != spec:
                 diff = [k for k in spec if old.get(k) != spec[k]] if isinstance(old, dict) else ["all"]
                 raise SweepError(f"--resume: {out} holds a different sweep (differs in: {', '.join(diff)})")
-            done_rows = read_runs(runs_path, columns, grid_keys, len(runs))
+            done_rows = read_runs(runs_path, columns, grid_keys, len(runs), runs)
             _write_runs(runs_path, columns, done_rows)  # drop a line cut by an interruption
         else:
             if runs_path.exists() or spec_path.exists():
@@ -880,7 +896,7 @@ def run_sweep(
         progress.close()
     wall = time.perf_counter() - start
 
-    all_rows = read_runs(runs_path, columns, grid_keys, len(runs))
+    all_rows = read_runs(runs_path, columns, grid_keys, len(runs), runs)
     summary = summary_rows(all_rows, axes, planners)
     _write_summaries(out, summary, axes)
     write_pictures(out, summary, axes, planners)

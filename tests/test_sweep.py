@@ -267,6 +267,29 @@ def test_resume_needs_the_same_sweep(scenario_file, tmp_path):
     assert status == 2 and "holds no sweep to resume" in err
 
 
+def test_resume_runs_again_the_rows_a_hand_or_a_disk_spoilt(tmp_path):
+    """A row holding a NaN, or grid values that are not its run's, is not kept
+    by --resume: those runs are run again and the result is the clean sweep's."""
+    argv = ["zero-input", "--grid", "field.c=1,2,3", "--grid", "duration=0.1", "--planner", "none"]
+    clean, spoilt = tmp_path / "clean", tmp_path / "spoilt"
+    assert run_cli(*argv, "--out", clean)[0] == 0
+    assert run_cli(*argv, "--out", spoilt)[0] == 0
+    rows = list(csv.reader(open(spoilt / "runs.csv", newline="")))
+    header = rows[0]
+    rows[1][header.index("tip_estimate_rmse_m")] = "nan"
+    rows[2][header.index("field.c")] = "7.0"
+    with open(spoilt / "runs.csv", "w", newline="") as fh:
+        csv.writer(fh, lineterminator="\n").writerows(rows)
+    status, _, err = run_cli(*argv, "--out", spoilt, "--resume")
+    assert status == 0, err
+    assert "1 done, 2 to run" in err
+    def by_run(path):
+        return sorted(without_timing(read_csv(path)), key=lambda r: int(r["run"]))
+
+    assert by_run(spoilt / "runs.csv") == by_run(clean / "runs.csv")
+    assert json.loads((spoilt / "summary.json").read_text()) == json.loads((clean / "summary.json").read_text())
+
+
 @pytest.mark.slow
 def test_crossings_rows_equal_single_runs(tmp_path):
     """--crossings 2: the built-in obstacle scenario's obstacles replaced by the
