@@ -397,7 +397,7 @@ def _dask_results(chunks, workers: int, scheduler: Optional[str], err, processes
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
+        except Exception as exc:  # OSError, TimeoutError, ValueError, TypeError (tls:// without a context), ...
             raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
     else:
         # on 127.0.0.1 only (worker threads in this process talk in-process)
@@ -836,6 +836,7 @@ def run_sweep(
     metric_keys = _metric_keys()
     columns = run_columns(axes, metric_keys)
     grid_keys = [a.key for a in axes]
+    created_dir = False
     try:
         if resume:
             if not spec_path.is_file() or not runs_path.is_file():
@@ -852,6 +853,7 @@ def run_sweep(
         else:
             if runs_path.exists() or spec_path.exists():
                 raise SweepError(f"--out: {out} already holds a sweep; give --resume to continue it or another --out")
+            created_dir = not out.exists()
             out.mkdir(parents=True, exist_ok=True)
             spec_path.write_text(json.dumps(spec, indent=2) + "\n")
             runs_path.write_text(",".join(columns) + "\n")
@@ -878,7 +880,15 @@ def run_sweep(
         results = _dask_results(chunks, workers, scheduler, err, processes=dask_processes)
     else:
         results = _local_results(chunks, workers)
-    next(results)  # the workers are up: the clock starts
+    try:
+        next(results)  # the workers are up: the clock starts
+    except BaseException:
+        if not resume:  # nothing ran: leave --out as it was
+            runs_path.unlink(missing_ok=True)
+            spec_path.unlink(missing_ok=True)
+            if created_dir:
+                out.rmdir()
+        raise
     progress = SweepProgress(len(todo), todo_steps, err)
     start = time.perf_counter()
     try:

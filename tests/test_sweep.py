@@ -382,3 +382,12 @@ def test_a_long_single_valued_axis_is_drawn_as_a_line_of_bounded_size(scenario_f
     png = (wide / "collision_rate_none.png").read_bytes()
     width, height = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
     assert width <= 1600 and height <= 1200, (width, height)
+
+
+@pytest.mark.parametrize("address", ["foo", "tls://127.0.0.1:1"])
+def test_a_scheduler_that_cannot_be_reached_leaves_out_as_it_was(scenario_file, tmp_path, address):
+    pytest.importorskip("dask.distributed")
+    out_dir = tmp_path / "out"
+    status, _, err = run_cli(scenario_file, "--backend", "dask", "--scheduler", address, "--out", out_dir)
+    assert status == 2 and f"--scheduler {address}: cannot connect: " in err, err
+    assert not out_dir.exists()
