@@ -49,6 +49,7 @@ from .estimation import NIS_GATE as _NIS_GATE
 from .estimation import as_covariance
 from .metrics import STATE_SETTLE_M, TARGET_REACHED_M, TIP_SETTLE_M, json_safe
 from .params import Scenario
+from . import batch_safe
 from .planning import ObstacleState, plan_safe
 from .world import OBSTACLE_SPEED_CAP as _OBSTACLE_SPEED_CAP
 from .world import OBSTACLE_VELOCITY_SMOOTHING as _OBSTACLE_VELOCITY_SMOOTHING
@@ -81,7 +82,6 @@ SERIES_T = 0.05
 COMPACT_SHARE = 0.125
 
 _SQRT3 = math.sqrt(3.0)
-_SAFE_SCREEN_XI = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def shape_key(scenario: Scenario):
@@ -1017,6 +1017,7 @@ class _Batch:
         self.target_kind, self.target_fixed, self.circle_c, self.circle_r, self.circle_w = _targets(scenarios, tip0)
         (self.obs_start, self.obs_vel, self.obs_radius, self.wp_t, self.wp_p, self.wp_n) = _obstacle_paths(scenarios, M)
         self.has_waypoints = bool(np.any(self.wp_n > 0))
+        self.safe = batch_safe.SafeParams(scenarios) if self.planner == "safe" else None
         self.obs_prev = None
         self.obs_vel_est = np.zeros((3, M, B))
         self.u_prev = np.zeros((3, B))
@@ -1043,6 +1044,8 @@ class _Batch:
         if self.obs_prev is not None:
             self.obs_prev = self.obs_prev[..., rows]
         self.scenarios = [self.scenarios[i] for i in rows.tolist()]
+        if self.safe is not None:
+            self.safe.keep(rows)
         self.ekf.keep(rows)
         self.streams.keep(rows)
         self.metrics.keep(rows)
@@ -1116,78 +1119,106 @@ class _Batch:
         return u, bad
 
     def _plan_safe(self, q, P, p_tip, target, target_vel, centres, J_tip, tip_cov, converged):
-        """The safe planner: u = 0 while not converged; the vectorised nominal
-        (DLS tip servo, speed-limited) where no obstacle is within the screen's
-        reach and it is inside the speed/length box; plan_safe itself elsewhere.
+        """The safe planner (continuum.planning.plan_safe) of every run, through
+        continuum.batch_safe: u = 0 while not converged; the screen, the closest
+        points, the nominal with its repulsion and speed limit, the barrier rows
+        and the test of the nominal against them and the bounds vectorised (a
+        nominal that passes is the QP's optimum); the QP (solve_safety_qp) for the
+        runs whose nominal fails it; plan_safe itself for the runs whose QP fails
+        (its fallback) and those whose estimate or damped inverses are not usable.
         Returns u, hold mask, failure mask."""
         B = self.rows
         u = np.zeros((3, B))
         bad = np.zeros(B, dtype=bool)
         hold = ~converged
-        if not converged.any():
+        live = converged & (self.k < self.steps)
+        if not live.any():
             return u, hold, bad
-        sd, td = self.sd, self.td
-        v_att = -self.c * (p_tip - target) + target_vel
-        lam = self.damping * np.sqrt(np.sum(J_tip * J_tip, axis=(0, 1)) / 3.0)
-        A = _mmT(J_tip, J_tip)
-        lam2 = lam * lam
-        for i in range(3):
-            A[i, i] += lam2
-        y, _ = _solve(A, v_att)
-        u_nom = J_tip[0] * y[0] + J_tip[1] * y[1] + J_tip[2] * y[2]  # J^T y
-        peak = _max_abs(u_nom)
-        scale = np.where((peak <= self.speed_max) | (peak == 0.0), 1.0, self.speed_max / np.where(peak > 0, peak, 1.0))
-        u_nom = np.where(scale == 1.0, u_nom, u_nom * scale)
-        v = self.speed_max
-        lo = np.clip((self.q_min - q) / self.dt, -v, v)
-        hi = np.clip((self.q_max - q) / self.dt, -v, v)
-        lo = np.minimum(lo, hi)
-        in_box = np.all((u_nom >= lo) & (u_nom <= hi), axis=0)
-        near = np.zeros(B, dtype=bool)
-        if self.M:
-            screen = point(q, sd, td, np.array(_SAFE_SCREEN_XI)[:, None])  # (3, 5, B)
-            gap = (
-                _norm(screen[:, :, None, :] - centres[:, None, :, :]) - self.body_radius - self.obs_radius[None]
-            )  # (5, M, B)
-            speeds = _norm(self.obs_vel_est)  # (M, B)
-            unc = self.k_unc * np.sqrt(np.maximum(tip_cov[0, 0] + tip_cov[1, 1] + tip_cov[2, 2], 0.0))
-            reach = self.reach_base + unc + speeds * self.lookahead
-            length = (q[0] + q[1] + q[2]) / 24.0
-            near = np.any(np.min(gap, axis=0) - length < np.maximum(reach, self.rho0), axis=0)
-        fast = converged & ~near & in_box
-        u[:, fast] = u_nom[:, fast]
-        scs = self.scenarios
-        for b in np.flatnonzero(converged & ~fast & (self.k < self.steps)).tolist():
-            sc = scs[b]
-            obstacles = [
-                ObstacleState(
-                    position=centres[:, m, b].copy(),
-                    velocity=self.obs_vel_est[:, m, b].copy(),
-                    radius=float(self.obs_radius[m, b]),
+        sd, td, sp = self.sd, self.td, self.safe
+        rows = None
+        with np.errstate(all="ignore"):
+            v_att = -self.c * (p_tip - target) + target_vel
+            lam = self.damping * np.sqrt(np.sum(J_tip * J_tip, axis=(0, 1)) / 3.0)
+            u_nom, singular = batch_safe.dls_command(J_tip, v_att, lam)
+            if self.M:
+                reach, unc = batch_safe.barrier_reach(
+                    tip_cov, self.obs_vel_est, self.k_unc, self.reach_base, self.lookahead
                 )
-                for m in range(self.M)
-            ]
-            try:
-                plan = plan_safe(
-                    q[:, b].copy(),
-                    P[:, :, b].copy(),
-                    target[:, b].copy(),
-                    target_vel[:, b].copy(),
-                    obstacles,
-                    sc.robot,
-                    sc.field,
-                    sc.safety,
-                    self.dt,
-                    True,
-                )
-                ub = np.asarray(plan.u, dtype=float)
-                if not np.all(np.isfinite(ub)):
-                    raise FloatingPointError("planner returned a non-finite command")
-                u[:, b] = ub
-                hold[b] = str(plan.status).startswith("hold")
-            except (np.linalg.LinAlgError, FloatingPointError, ValueError):
-                bad[b] = True
+                near = live & batch_safe.screen(q, sd, td, centres, self.body_radius, self.obs_radius, reach, self.rho0)
+                if near.any():
+                    xi_c, dist_c, rho, in_reach = batch_safe.closest(
+                        q, sd, td, centres, self.body_radius, self.obs_radius, reach
+                    )
+                    p_c, J_c = point_and_jacobian(q, sd, td, xi_c)
+                    du, singular_rep = batch_safe.repulsion(p_c, J_c, centres, dist_c, rho, self.eta, self.rho0, lam)
+                    u_nom = np.where(near, u_nom + du, u_nom)
+                    singular |= near & singular_rep
+                    in_reach &= near
+                    if in_reach.any():
+                        p_body, J_body = point_and_jacobian(q, sd, td, batch_safe.BODY_XI)
+                        rows = batch_safe.barrier_rows(
+                            p_body,
+                            J_body,
+                            p_c,
+                            J_c,
+                            P,
+                            centres,
+                            self.obs_vel_est,
+                            self.body_radius + self.obs_radius + sp.margin,
+                            2.0 * unc,
+                            self.lookahead,
+                            self.k_unc,
+                            sp.alpha,
+                            sp.activation,
+                            sp.hull_stretch,
+                            sp.hull_lateral,
+                            in_reach,
+                        )
+            u_nom = batch_safe.speed_limited(u_nom, self.speed_max)
+            lo, hi = batch_safe.speed_bounds(q, self.q_min, self.q_max, self.speed_max, self.dt)
+            nominal_ok = batch_safe.nominal_is_safe(rows, u_nom, lo, hi)
+        one_by_one = live & (singular | ~(_finite(q) & _finite(P) & _finite(u_nom)))
+        direct = live & ~one_by_one & nominal_ok
+        u[:, direct] = u_nom[:, direct]
+        qp_runs = np.flatnonzero(live & ~one_by_one & ~nominal_ok).tolist()
+        if qp_runs:
+            u_qp, failed = batch_safe.qp_command(qp_runs, rows, J_tip, u_nom, lo, hi, self.speed_max)
+            u[:, qp_runs] = u_qp
+            one_by_one[failed] = True
+        for b in np.flatnonzero(one_by_one).tolist():
+            u[:, b], hold[b], bad[b] = self._plan_safe_one(b, q, P, target, target_vel, centres)
         return u, hold, bad
+
+    def _plan_safe_one(self, b, q, P, target, target_vel, centres):
+        """plan_safe for run b alone: its command (3,), whether it holds, whether it failed."""
+        sc = self.scenarios[b]
+        obstacles = [
+            ObstacleState(
+                position=centres[:, m, b].copy(),
+                velocity=self.obs_vel_est[:, m, b].copy(),
+                radius=float(self.obs_radius[m, b]),
+            )
+            for m in range(self.M)
+        ]
+        try:
+            plan = plan_safe(
+                q[:, b].copy(),
+                P[:, :, b].copy(),
+                target[:, b].copy(),
+                target_vel[:, b].copy(),
+                obstacles,
+                sc.robot,
+                sc.field,
+                sc.safety,
+                self.dt,
+                True,
+            )
+            ub = np.asarray(plan.u, dtype=float)
+            if not np.all(np.isfinite(ub)):
+                raise FloatingPointError("planner returned a non-finite command")
+            return ub, str(plan.status).startswith("hold"), False
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
+            return np.zeros(3), False, True
 
     def _clearance(self, centres):
         """The truth clearance of every run (smallest over the obstacles) and where
