@@ -15,9 +15,10 @@ bounds (:func:`dls_command`, :func:`repulsion`, :func:`speed_limited`,
 families) and the test whether the nominal already satisfies them
 (:func:`nominal_is_safe`): then the QP's optimum is the nominal itself (its
 objective's unconstrained minimum, with slack 0), and no QP is solved. The
-runs whose nominal violates a row or the bounds get
-:func:`continuum.planning.qp.solve_safety_qp` on their rows
-(:func:`qp_command`); a failed QP is left to the caller (plan_safe's fallback).
+runs whose nominal violates a row or the bounds get the program of
+:func:`continuum.planning.qp.solve_safety_qp` on their rows, its objective
+built for the batch and quadprog called per run (:func:`qp_command`); a
+failed QP is left to the caller (plan_safe's fallback).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from . import batch as _b
 from .params import Scenario
 from .planning.barriers import N_BODY_POINTS, STATIC_SPEED
 from .planning.nominal import RHO_FLOOR
-from .planning.qp import solve_safety_qp
+from .planning.qp import QP_REGULARISER, QP_SLACK_WEIGHT
 
 __all__ = [
     "SCREEN_XI",
@@ -56,6 +57,7 @@ __all__ = [
     "assemble_rows",
     "barrier_rows",
     "nominal_is_safe",
+    "qp_objective",
     "qp_command",
 ]
 
@@ -397,21 +399,67 @@ def nominal_is_safe(rows: Optional[Rows], u_nom, lo, hi):
     return ok & ~np.any(rows.active & (lhs < rows.b), axis=(0, 1, 2))
 
 
+def qp_objective(J_tip, u_nom, speed_max):
+    """The objective of :func:`continuum.planning.qp.solve_safety_qp` in its
+    scaled variables x = (u, s) / speed_max, as quadprog takes it (minimise
+    x^T G x / 2 - a^T x): G (B, 4, 4) = diag(H, QP_SLACK_WEIGHT) and a (B, 4) =
+    (H u_nom / speed_max, 0), H = J_tip^T J_tip + QP_REGULARISER trace(.)/3 I."""
+    Jt = J_tip.swapaxes(0, 1)
+    H = _b._mm(Jt, J_tip)  # J^T J, (3, 3, B)
+    eps = QP_REGULARISER * ((H[0, 0] + H[1, 1] + H[2, 2]) / 3.0)
+    for i in range(3):
+        H[i, i] = H[i, i] + eps
+    B = J_tip.shape[-1]
+    G = np.zeros((B, 4, 4))
+    G[:, :3, :3] = np.moveaxis(H, -1, 0)
+    G[:, 3, 3] = QP_SLACK_WEIGHT
+    a = np.zeros((B, 4))
+    a[:, :3] = _b._mv(H, u_nom / speed_max).T
+    return G, a
+
+
 def qp_command(runs, rows: Optional[Rows], J_tip, u_nom, lo, hi, speed_max):
-    """:func:`continuum.planning.qp.solve_safety_qp` on each of ``runs`` (an
-    index list) with its rows (none where ``rows`` is None); returns the
-    commands (3, len(runs)) and the list of the runs whose QP failed or gave a
-    non-finite command (plan_safe's fallback is theirs)."""
-    out = np.zeros((3, len(runs)))
+    """:func:`continuum.planning.qp.solve_safety_qp` for each of ``runs`` (an
+    index list) with its rows (none where ``rows`` is None), the same program
+    (:func:`qp_objective`; constraints A x_u + x_s >= b / speed_max, x_s >= 0,
+    lo <= speed_max x_u <= hi) given to quadprog, the command clipped into
+    [lo, hi]; returns the commands (3, len(runs)) and the list of the runs
+    whose QP failed or gave a non-finite command (plan_safe's fallback is
+    theirs)."""
+    import quadprog  # local import, as in solve_safety_qp
+
+    idx = np.asarray(runs, dtype=int)
+    vmax = speed_max[idx]
+    G, a = qp_objective(J_tip[..., idx], u_nom[:, idx], vmax)
+    lo_i, hi_i = lo[:, idx], hi[:, idx]
+    box_b = np.concatenate([np.zeros((1, idx.size)), lo_i / vmax, -hi_i / vmax]).T.copy()  # (n, 7)
+    box_C = np.zeros((4, 7))
+    box_C[3, 0] = 1.0  # s >= 0
+    box_C[:3, 1:4] = np.eye(3)
+    box_C[:3, 4:] = -np.eye(3)
+    if rows is not None:
+        n_rows = rows.b[..., 0].size
+        A_run = np.moveaxis(rows.A[..., idx].reshape(3, n_rows, idx.size), -1, 0)  # (n, 3, rows)
+        b_run = (rows.b[..., idx].reshape(n_rows, idx.size) / vmax).T
+        on = rows.active[..., idx].reshape(n_rows, idx.size).T
+    out = np.zeros((3, idx.size))
     failed: List[int] = []
-    no_rows = np.zeros((0, 3)), np.zeros(0)
     for n, i in enumerate(runs):
-        A, b = no_rows if rows is None else rows.of_run(i)
+        if rows is None:
+            C, bb = box_C, box_b[n]
+        else:
+            m = int(np.count_nonzero(on[n]))
+            C = np.empty((4, m + 7))
+            C[:3, :m] = A_run[n][:, on[n]]
+            C[3, :m] = 1.0
+            C[:, m:] = box_C
+            bb = np.concatenate([b_run[n][on[n]], box_b[n]])
         try:
-            u, _ = solve_safety_qp(J_tip[:, :, i], u_nom[:, i], A, b, lo[:, i], hi[:, i], float(speed_max[i]))
+            x = quadprog.solve_qp(G[n], a[n], C, bb, 0)[0]
         except ValueError:
             failed.append(i)
             continue
+        u = np.clip(x[:3] * vmax[n], lo_i[:, n], hi_i[:, n])
         if not np.all(np.isfinite(u)):
             failed.append(i)
             continue
