@@ -26,8 +26,11 @@ Each run follows :class:`continuum.simulation.Simulation` tick by tick:
   (K = P H^T S^-1, Joseph form), the same rejection of a non-finite update
   and the same windowed NIS;
 - the convergence gate, the planners ``none`` and ``paper`` and the motors are
-  vectorised; ``safe`` runs its vectorised nominal command for the runs with
-  nothing in reach and calls :func:`continuum.planning.plan_safe` for the others;
+  vectorised; so is ``safe`` (:mod:`continuum.batch_safe`: the screen, the
+  closest points, the nominal command, the barrier rows and the test of the
+  nominal against them), with quadprog per run where the nominal violates a
+  row or a bound and :func:`continuum.planning.plan_safe` itself where that QP
+  fails;
 - the metrics are accumulated online (no per-tick history):
   :class:`BatchMetrics`.
 
