@@ -47,12 +47,12 @@ from typing import List, Sequence
 
 import numpy as np
 
+from . import batch_safe
 from .estimation import MIN_UPDATES as _MIN_UPDATES
 from .estimation import NIS_GATE as _NIS_GATE
 from .estimation import as_covariance
 from .metrics import STATE_SETTLE_M, TARGET_REACHED_M, TIP_SETTLE_M, json_safe
 from .params import Scenario
-from . import batch_safe
 from .planning import ObstacleState, plan_safe
 from .world import OBSTACLE_SPEED_CAP as _OBSTACLE_SPEED_CAP
 from .world import OBSTACLE_VELOCITY_SMOOTHING as _OBSTACLE_VELOCITY_SMOOTHING
@@ -1138,6 +1138,7 @@ class _Batch:
         if not live.any():
             return u, hold, bad
         sd, td, sp = self.sd, self.td, self.safe
+        assert sp is not None  # made for the planner safe
         rows = None
         with np.errstate(all="ignore"):
             v_att = -self.c * (p_tip - target) + target_vel

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from test_batch import check_batch, several_obstacles
 
 from continuum import batch, batch_safe, crossings, geometry, kinematics
 from continuum.params import FieldParams, ObstacleSpec, RobotParams, SafetyParams
@@ -15,8 +16,6 @@ from continuum.planning.barriers import barrier_rows
 from continuum.planning.nominal import dls_lambda, nominal_command
 from continuum.planning.qp import solve_safety_qp, speed_bounds, speed_limited
 from continuum.planning.safe import proximity
-
-from test_batch import check_batch, several_obstacles
 
 ROBOT = RobotParams()
 SAFETY = SafetyParams()
@@ -182,7 +181,9 @@ def test_nominal_command_equals_the_single_run_nominal():
     p_tip, J_tip = batch.point_and_jacobian(q, full(SD), full(TD))
     lam = SAFETY.damping * np.sqrt(np.sum(J_tip * J_tip, axis=(0, 1)) / 3.0)
     u_att, singular = batch_safe.dls_command(J_tip, -FIELD.c * (p_tip - target) + target_vel, lam)
-    xi_c, dist_c, rho, _ = batch_safe.closest(q, full(SD), full(TD), centres, full(ROBOT.radius), radii, np.ones((M, B)))
+    xi_c, dist_c, rho, _ = batch_safe.closest(
+        q, full(SD), full(TD), centres, full(ROBOT.radius), radii, np.ones((M, B))
+    )
     p_c, J_c = batch.point_and_jacobian(q, full(SD), full(TD), xi_c)
     du, singular_rep = batch_safe.repulsion(p_c, J_c, centres, dist_c, rho, full(FIELD.eta), full(FIELD.rho0), lam)
     assert not singular.any() and not singular_rep.any()
@@ -197,7 +198,15 @@ def test_nominal_command_equals_the_single_run_nominal():
         assert abs(lam[b] - lam_b) <= 1e-15
         closest = geometry.closest_points(q[:, b], centres[:, :, b].T, ROBOT.d)
         u_ref, _, _, _ = nominal_command(
-            q[:, b], target[:, b], target_vel[:, b], obstacles_of(centres, vel, radii, b), ROBOT, FIELD, lam_b, Jb, pb,
+            q[:, b],
+            target[:, b],
+            target_vel[:, b],
+            obstacles_of(centres, vel, radii, b),
+            ROBOT,
+            FIELD,
+            lam_b,
+            Jb,
+            pb,
             closest,
         )
         u_lim, scale = speed_limited(u_ref, ROBOT.speed_max)
@@ -289,5 +298,7 @@ def test_safe_crossing_with_several_obstacles_equals_simulation():
     """A crossing with a second, static obstacle near its path and a third on waypoints."""
     (sc,) = crossings.random_crossings(2, n=1, feasible_only=True)
     extra = several_obstacles("safe", 1.0).obstacles[1:]
-    sc = dataclasses.replace(sc, obstacles=sc.obstacles + extra + (ObstacleSpec(radius=0.004, position=(0.0, -0.03, 0.06)),))
+    sc = dataclasses.replace(
+        sc, obstacles=sc.obstacles + extra + (ObstacleSpec(radius=0.004, position=(0.0, -0.03, 0.06)),)
+    )
     check_batch(sc, seeds=(5, 6))
