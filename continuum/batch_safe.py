@@ -337,7 +337,10 @@ def assemble_rows(families: Sequence[Family], J, P, vel, k_unc, alpha, activatio
         w = J[0] * f.g[0, None] + J[1] * f.g[1, None] + J[2] * f.g[2, None]  # J^T g, (3, K, M, B)
         sig = np.sqrt(np.maximum(_dot(w, _b._mv(P_grid, w)), 0.0))
         h = f.h - k_unc * sig
-        A_out.append(J[0] * f.g_u[0, None] + J[1] * f.g_u[1, None] + J[2] * f.g_u[2, None])
+        if f.g_u is f.g:
+            A_out.append(w)
+        else:
+            A_out.append(J[0] * f.g_u[0, None] + J[1] * f.g_u[1, None] + J[2] * f.g_u[2, None])
         b_out.append(_dot(f.g, vel[:, None]) - alpha * h)
         act_out.append(f.valid & (h < activation))
     return Rows(A=np.stack(A_out, axis=1), b=np.stack(b_out), active=np.stack(act_out))
@@ -420,48 +423,43 @@ def qp_objective(J_tip, u_nom, speed_max):
 
 def qp_command(runs, rows: Optional[Rows], J_tip, u_nom, lo, hi, speed_max):
     """:func:`continuum.planning.qp.solve_safety_qp` for each of ``runs`` (an
-    index list) with its rows (none where ``rows`` is None), the same program
+    index list) with its rows (none where ``rows`` is None): the same program
     (:func:`qp_objective`; constraints A x_u + x_s >= b / speed_max, x_s >= 0,
     lo <= speed_max x_u <= hi) given to quadprog, the command clipped into
-    [lo, hi]; returns the commands (3, len(runs)) and the list of the runs
-    whose QP failed or gave a non-finite command (plan_safe's fallback is
-    theirs)."""
+    [lo, hi]. Every run is given all the grid's candidate rows, the inactive
+    ones as 0 >= -1 (never violated, so never in the active set of quadprog's
+    dual method: the program and its optimum are unchanged). Returns the
+    commands (3, len(runs)) and the list of the runs whose QP failed or gave a
+    non-finite command (plan_safe's fallback is theirs)."""
     import quadprog  # local import, as in solve_safety_qp
 
     idx = np.asarray(runs, dtype=int)
+    n = idx.size
     vmax = speed_max[idx]
     G, a = qp_objective(J_tip[..., idx], u_nom[:, idx], vmax)
     lo_i, hi_i = lo[:, idx], hi[:, idx]
-    box_b = np.concatenate([np.zeros((1, idx.size)), lo_i / vmax, -hi_i / vmax]).T.copy()  # (n, 7)
-    box_C = np.zeros((4, 7))
-    box_C[3, 0] = 1.0  # s >= 0
-    box_C[:3, 1:4] = np.eye(3)
-    box_C[:3, 4:] = -np.eye(3)
+    n_rows = 0 if rows is None else rows.b[..., 0].size
+    C = np.zeros((n, 4, n_rows + 7))
+    bb = np.zeros((n, n_rows + 7))
     if rows is not None:
-        n_rows = rows.b[..., 0].size
-        A_run = np.moveaxis(rows.A[..., idx].reshape(3, n_rows, idx.size), -1, 0)  # (n, 3, rows)
-        b_run = (rows.b[..., idx].reshape(n_rows, idx.size) / vmax).T
-        on = rows.active[..., idx].reshape(n_rows, idx.size).T
-    out = np.zeros((3, idx.size))
-    failed: List[int] = []
-    for n, i in enumerate(runs):
-        if rows is None:
-            C, bb = box_C, box_b[n]
-        else:
-            m = int(np.count_nonzero(on[n]))
-            C = np.empty((4, m + 7))
-            C[:3, :m] = A_run[n][:, on[n]]
-            C[3, :m] = 1.0
-            C[:, m:] = box_C
-            bb = np.concatenate([b_run[n][on[n]], box_b[n]])
+        on = rows.active[..., idx].reshape(n_rows, n).T  # (n, rows)
+        A_run = np.moveaxis(rows.A[..., idx].reshape(3, n_rows, n), -1, 0)  # (n, 3, rows)
+        C[:, :3, :n_rows] = np.where(on[:, None, :], A_run, 0.0)
+        C[:, 3, :n_rows] = on
+        bb[:, :n_rows] = np.where(on, (rows.b[..., idx].reshape(n_rows, n) / vmax).T, -1.0)
+    C[:, 3, n_rows] = 1.0  # s >= 0
+    for i in range(3):
+        C[:, i, n_rows + 1 + i] = 1.0
+        C[:, i, n_rows + 4 + i] = -1.0
+    bb[:, n_rows + 1 : n_rows + 4] = (lo_i / vmax).T
+    bb[:, n_rows + 4 :] = (-hi_i / vmax).T
+    x = np.zeros((3, n))
+    solved = np.ones(n, dtype=bool)
+    for k in range(n):
         try:
-            x = quadprog.solve_qp(G[n], a[n], C, bb, 0)[0]
+            x[:, k] = quadprog.solve_qp(G[k], a[k], C[k], bb[k], 0)[0][:3]
         except ValueError:
-            failed.append(i)
-            continue
-        u = np.clip(x[:3] * vmax[n], lo_i[:, n], hi_i[:, n])
-        if not np.all(np.isfinite(u)):
-            failed.append(i)
-            continue
-        out[:, n] = u
-    return out, failed
+            solved[k] = False
+    u = np.clip(x * vmax, lo_i, hi_i)
+    solved &= np.all(np.isfinite(u), axis=0)
+    return np.where(solved, u, 0.0), idx[~solved].tolist()
