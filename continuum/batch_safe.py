@@ -253,9 +253,8 @@ def hull_side(a, c, d_par, beta, hull_stretch):
     it, for every point of the obstacle; each point its own side when none is
     level or with hull_stretch = 0."""
     band = (np.abs(c) < beta) & (d_par > 0.0)
-    a_band = np.where(band[0], a[0], 0.0)
-    for k in range(1, a.shape[0]):  # in the points' order (np.sum's rounding depends on the layout)
-        a_band = a_band + np.where(band[k], a[k], 0.0)
+    # summed in the points' order (an accumulation is sequential; np.sum's order depends on the layout)
+    a_band = np.cumsum(np.where(band, a, 0.0), axis=0)[-1]
     level = np.any(band, axis=0) & (hull_stretch > 0.0)
     s_side = np.where(level, np.where(a_band >= 0.0, 1.0, -1.0), 0.0)  # (M, B)
     return np.where(s_side != 0.0, s_side, np.where(a >= 0.0, 1.0, -1.0))

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from test_batch import check_batch, several_obstacles
+from test_batch import TIMING_KEYS, check_batch, several_obstacles
 
 from continuum import batch, batch_safe, crossings, geometry, kinematics
 from continuum.params import FieldParams, ObstacleSpec, RobotParams, SafetyParams
@@ -80,6 +80,19 @@ def batched_rows(q, P, centres, vel, radii, safety, unc_bound):
         np.ones(B, dtype=bool),
     )
     return rows, xi_c
+
+
+def near_crossings(n, duration):
+    """The first n feasible crossings of seed 0, each obstacle's start moved 6 s
+    along its path (so it comes near within a few seconds), lasting ``duration``."""
+    out = []
+    for sc in crossings.random_crossings(0, n=n, feasible_only=True):
+        (obs,) = sc.obstacles
+        start = np.asarray(obs.position) + 6.0 * np.asarray(obs.velocity)
+        out.append(
+            dataclasses.replace(sc, duration=duration, obstacles=(dataclasses.replace(obs, position=tuple(start)),))
+        )
+    return out
 
 
 @pytest.mark.parametrize(
@@ -255,10 +268,7 @@ def test_safe_on_one_crossing_equals_simulation(monkeypatch):
     """One crossing, cut to the first seconds of the obstacle's approach (its
     start moved in): the batched safe planner's metrics are the simulation's,
     with the filter's QP in play on some ticks and the nominal passing it on others."""
-    (sc,) = crossings.random_crossings(0, n=1, feasible_only=True)
-    (obs,) = sc.obstacles
-    start = np.asarray(obs.position) + 6.0 * np.asarray(obs.velocity)
-    sc = dataclasses.replace(sc, duration=5.0, obstacles=(dataclasses.replace(obs, position=tuple(start)),))
+    (sc,) = near_crossings(1, 5.0)
     qp_runs = []
     qp_command = batch_safe.qp_command
 
@@ -270,6 +280,29 @@ def test_safe_on_one_crossing_equals_simulation(monkeypatch):
     got, refs = check_batch(sc, seeds=(0, 1))
     assert all(r["min_clearance_m"] < 0.02 for r in refs)
     assert 10 < len(qp_runs) < 2 * got[0]["steps"] - 10
+
+
+def test_a_safe_run_does_not_depend_on_its_batch():
+    """A safe run's metrics are the same bits alone and in a batch of runs of
+    other crossings, lengths and dropout (finished runs dropped as it goes on)."""
+    pool = near_crossings(3, 4.0)
+    runs = [
+        dataclasses.replace(
+            pool[i % len(pool)],
+            seed=i,
+            duration=2.5 + 0.5 * i,
+            sensor=dataclasses.replace(pool[0].sensor, dropout=0.2 * (i % 2)),
+        )
+        for i in range(5)
+    ]
+    together = batch.run_batch(runs)
+    assert [g["steps"] for g in together] == [100 + 20 * i for i in range(5)]
+    for g, sc in zip(together, runs, strict=True):
+        (alone,) = batch.run_batch([sc])
+        assert {k: v for k, v in g.items() if k not in TIMING_KEYS} == {
+            k: v for k, v in alone.items() if k not in TIMING_KEYS
+        }
+    assert min(g["min_clearance_m"] for g in together) < 0.02
 
 
 @pytest.mark.slow
