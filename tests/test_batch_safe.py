@@ -12,10 +12,10 @@ from test_batch import TIMING_KEYS, check_batch, several_obstacles
 from continuum import batch, batch_safe, crossings, geometry, kinematics
 from continuum.params import FieldParams, ObstacleSpec, RobotParams, SafetyParams
 from continuum.planning import ObstacleState
-from continuum.planning.barriers import barrier_rows
+from continuum.planning.barriers import barrier_rows, body_xi
 from continuum.planning.nominal import dls_lambda, nominal_command
 from continuum.planning.qp import solve_safety_qp, speed_bounds, speed_limited
-from continuum.planning.safe import proximity
+from continuum.planning.safe import proximity, screen_xi
 
 ROBOT = RobotParams()
 SAFETY = SafetyParams()
@@ -93,6 +93,11 @@ def near_crossings(n, duration):
             dataclasses.replace(sc, duration=duration, obstacles=(dataclasses.replace(obs, position=tuple(start)),))
         )
     return out
+
+
+def test_the_batched_samples_are_the_planners():
+    assert batch_safe.SCREEN_XI.tolist() == list(screen_xi(1))
+    assert batch_safe.BODY_XI[:, 0].tolist() == body_xi(1).tolist()
 
 
 @pytest.mark.parametrize(
