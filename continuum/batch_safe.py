@@ -24,7 +24,7 @@ failed QP is left to the caller (plan_safe's fallback).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
