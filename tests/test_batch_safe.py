@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from test_batch import TIMING_KEYS, check_batch, several_obstacles
+from test_batch import TIMING_KEYS, check_batch, several_obstacles, variant
 
 from continuum import batch, batch_safe, crossings, geometry, kinematics
 from continuum.params import FieldParams, ObstacleSpec, RobotParams, SafetyParams
@@ -340,3 +340,24 @@ def test_safe_crossing_with_several_obstacles_equals_simulation():
         sc, obstacles=sc.obstacles + extra + (ObstacleSpec(radius=0.004, position=(0.0, -0.03, 0.06)),)
     )
     check_batch(sc, seeds=(5, 6))
+
+
+def test_qp_command_reports_the_runs_it_cannot_solve():
+    """A run whose program is not usable (a non-finite objective) is reported
+    for plan_safe's fallback, the others solved."""
+    B = 3
+    q = np.full((3, B), 0.1) + np.array([0.0, 0.002, -0.001])[:, None]
+    full = lambda v: np.full(B, float(v))  # noqa: E731
+    _, J_tip = batch.point_and_jacobian(q, full(SD), full(TD))
+    J_tip[0, 0, 1] = np.nan
+    u_nom = np.full((3, B), 0.05)  # outside the speed bounds: a QP is needed
+    lo, hi = batch_safe.speed_bounds(q, full(ROBOT.q_min), full(ROBOT.q_max), full(ROBOT.speed_max), 0.025)
+    u, failed = batch_safe.qp_command([0, 1, 2], None, J_tip, u_nom, lo, hi, full(ROBOT.speed_max))
+    assert failed == [1]
+    assert np.all(np.isfinite(u)) and np.all(u[:, [0, 2]] <= hi[:, [0, 2]] + 1e-15)
+
+
+def test_safe_without_obstacles_equals_simulation():
+    """No obstacle: the nominal, or the QP of the speed and length bounds alone."""
+    got, _ = check_batch(variant("circle", "safe", 3.0, dropout=0.1), seeds=(0, 1))
+    assert all(g["dropout_steps"] > 0 for g in got)
