@@ -157,7 +157,9 @@ def _add_sweep_parser(sub) -> None:
     sw.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="processes (or Dask workers) to use")
     sw.add_argument("--backend", choices=("local", "dask"), default="local", help="where the chunks run")
     sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler (default: a LocalCluster for the sweep)")
-    sw.add_argument("--chunk", type=_positive_int, metavar="N", help="runs per batch (default: automatic, at most 512)")
+    sw.add_argument(
+        "--chunk", type=_positive_int, metavar="N", help="runs per batch (default: one per worker, at most 4096)"
+    )
     sw.add_argument("--resume", action="store_true", help="continue the interrupted sweep in --out")
     sw.add_argument("--out", required=True, metavar="DIR", help="write runs.csv, summary.csv/.json and pictures here")
     sw.add_argument("--json", action="store_true", help="print one JSON object on stdout at the end")

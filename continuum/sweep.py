@@ -17,8 +17,8 @@ Each grid point is applied to the scenario by writing the value into the
 scenario's TOML form and parsing it again (:func:`apply_grid_point`), so a
 value is checked exactly as in a scenario file. Runs are numbered in the order
 grid point, planner, crossing, seed. They are grouped into chunks of runs that
-can share a batch (:func:`continuum.batch.shape_key`, similar lengths
-together) and each chunk runs on the batched engine (:func:`run_chunk`), in
+can share a batch (:func:`continuum.batch.shape_key`; :func:`make_chunks`
+balances the robot-steps of the chunks) and each chunk runs on the batched engine (:func:`run_chunk`), in
 this process, in a pool of processes (``local``), or on a Dask cluster
 (``dask``).
 
@@ -39,6 +39,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import heapq
 import io
 import itertools
 import json
@@ -308,17 +309,42 @@ def plan_runs(
 
 
 def make_chunks(runs: Sequence[Run], chunk_size: int) -> List[List[Tuple[int, Scenario]]]:
-    """Runs grouped by batch shape, sorted by length inside a group, cut into
-    chunks of at most ``chunk_size``: lists of (run number, scenario)."""
+    """Runs grouped by batch shape and dealt into chunks of at most
+    ``chunk_size``: lists of (run number, scenario).
+
+    A group of n runs gives ceil(n / chunk_size) chunks whose sizes differ by
+    at most one (:func:`_deal`: robot-steps balanced, each chunk spanning the
+    group's lengths alike); the chunks come out with the most robot-steps
+    first, so workers taking them in turn end together."""
     groups: Dict[tuple, List[Run]] = {}
     for r in runs:
         groups.setdefault(shape_key(r.scenario), []).append(r)
     chunks = []
     for key in sorted(groups, key=str):
-        members = sorted(groups[key], key=lambda r: (steps_of(r.scenario), r.run))
-        for i in range(0, len(members), chunk_size):
-            chunks.append([(r.run, r.scenario) for r in members[i : i + chunk_size]])
+        members = groups[key]
+        n_chunks = -(-len(members) // chunk_size)
+        chunks.extend(_deal(members, n_chunks))
+    chunks.sort(key=lambda chunk: -sum(steps_of(sc) for _, sc in chunk))  # stable: ties keep their order
     return chunks
+
+
+def _deal(members: Sequence[Run], n_chunks: int) -> List[List[Tuple[int, Scenario]]]:
+    """The runs in ``n_chunks`` chunks of sizes differing by at most one, robot-steps
+    balanced: longest run first (ties by run number), each to the chunk with the
+    fewest robot-steps (then the fewest runs, then the lowest index) that still
+    has room. Each chunk lists its runs by run number."""
+    size, extra = divmod(len(members), n_chunks)
+    room = [size + (1 if i < extra else 0) for i in range(n_chunks)]
+    load = [(0, 0, i) for i in range(n_chunks)]  # (robot-steps, runs, chunk index), a heap
+    dealt: List[List[Run]] = [[] for _ in range(n_chunks)]
+    for r in sorted(members, key=lambda r: (-steps_of(r.scenario), r.run)):
+        while True:
+            steps, count, i = heapq.heappop(load)
+            if count < room[i]:
+                break
+        dealt[i].append(r)
+        heapq.heappush(load, (steps + steps_of(r.scenario), count + 1, i))
+    return [[(r.run, r.scenario) for r in sorted(chunk, key=lambda r: r.run)] for chunk in dealt]
 
 
 def run_chunk(chunk: Sequence[Tuple[int, Scenario]]):
@@ -708,8 +734,9 @@ def _spec_record(
 
 
 def _auto_chunk(n_runs: int, workers: int) -> int:
-    """At least two chunks per worker, at most MAX_CHUNK runs, at least 32."""
-    return int(min(MAX_CHUNK, max(32, math.ceil(n_runs / max(2 * workers, 1)))))
+    """One chunk per worker (a batch pays its per-tick overhead for its longest
+    run, so fewer, larger batches are faster), at most MAX_CHUNK runs, at least 32."""
+    return int(min(MAX_CHUNK, max(32, math.ceil(n_runs / max(workers, 1)))))
 
 
 def run_sweep(

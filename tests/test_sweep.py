@@ -9,6 +9,7 @@ import re
 import pytest
 
 from continuum import cli, crossings, metrics, scenarios, sweep
+from continuum.params import Scenario
 from continuum.simulation import Simulation
 
 SCENARIO = """
@@ -317,3 +318,60 @@ def test_all_crossings_keeps_the_infeasible_ones(tmp_path):
     drawn = crossings.random_crossings(1, n=1, feasible_only=False)[0]
     assert row["scenario"] == drawn.name and int(row["seed"]) == drawn.seed
     assert json.loads((out_dir / "sweep.json").read_text())["feasible_only"] is False
+
+
+def _runs_of_lengths(durations, planners=("paper",)):
+    """sweep.Run items with the given durations (s) for each planner."""
+    runs = []
+    for planner in planners:
+        for duration in durations:
+            sc = dataclasses.replace(Scenario(), planner=planner, duration=duration)
+            runs.append(sweep.Run(len(runs), (), planner, 0, None, sc))
+    return runs
+
+
+@pytest.mark.parametrize("chunk_size", [1, 3, 7, 25, 100])
+def test_chunks_hold_every_run_once_in_one_shape_with_balanced_steps(chunk_size):
+    durations = [0.5 + 0.125 * ((7 * i) % 23) for i in range(50)]  # 20..108 ticks, shuffled
+    runs = _runs_of_lengths(durations, planners=("none", "paper"))
+    chunks = sweep.make_chunks(runs, chunk_size)
+    ids = sorted(rid for chunk in chunks for rid, _ in chunk)
+    assert ids == list(range(len(runs)))
+    by_id = {r.run: r for r in runs}
+    longest = max(sweep.steps_of(r.scenario) for r in runs)
+    for chunk in chunks:
+        assert 1 <= len(chunk) <= chunk_size
+        assert len({sweep.shape_key(sc) for _, sc in chunk}) == 1
+        assert all(by_id[rid].scenario is sc for rid, sc in chunk)
+    per_planner = {}
+    for chunk in chunks:
+        per_planner.setdefault(chunk[0][1].planner, []).append(chunk)
+    for group in per_planner.values():
+        assert len(group) == -(-50 // chunk_size)
+        sizes = [len(c) for c in group]
+        assert max(sizes) - min(sizes) <= 1
+        if len(group) > 1 and min(sizes) > 1:
+            steps = [sum(sweep.steps_of(sc) for _, sc in c) for c in group]
+            assert max(steps) - min(steps) <= longest
+    steps_in_order = [sum(sweep.steps_of(sc) for _, sc in c) for c in chunks]
+    assert steps_in_order == sorted(steps_in_order, reverse=True)
+
+
+def test_chunks_split_the_robot_steps_evenly_between_workers():
+    # runs sorted by length and cut in halves would give one worker about twice the steps of the other
+    durations = [0.5 + 0.025 * i for i in range(101)]
+    runs = _runs_of_lengths(durations)
+    total = sum(sweep.steps_of(r.scenario) for r in runs)
+    chunks = sweep.make_chunks(runs, sweep._auto_chunk(len(runs), 2))
+    assert len(chunks) == 2
+    steps = [sum(sweep.steps_of(sc) for _, sc in c) for c in chunks]
+    assert sum(steps) == total
+    assert max(steps) - min(steps) <= max(sweep.steps_of(r.scenario) for r in runs)
+    assert max(steps) <= 0.51 * total
+
+
+def test_auto_chunk_is_one_batch_per_worker_within_bounds():
+    assert sweep._auto_chunk(3500, 2) == 1750
+    assert sweep._auto_chunk(3500, 1) == 3500
+    assert sweep._auto_chunk(10, 4) == 32
+    assert sweep._auto_chunk(100_000, 2) == sweep.MAX_CHUNK
