@@ -445,23 +445,38 @@ class BatchEKF:
             return np.where(n > 0, self._nis_sum / np.maximum(n, 1), np.nan)
 
     @staticmethod
-    def _pass(x_prior, P_prior, z, H, hx, R):
-        """One filterpy update from the prior with the measurement predicted as
-        hx at the prior and Jacobian H; returns x, P, S, S^-1 and the mask of a
-        singular S. The Joseph form (I - K H) P (I - K H)^T + K R K^T is
-        evaluated expanded, P - K (P H^T)^T - (P H^T) K^T + K S K^T (the same
-        matrix for any K, three products instead of five)."""
+    def _gain(x_prior, P_prior, z, H, hx, R):
+        """One filterpy update's state from the prior with the measurement
+        predicted as hx at the prior and Jacobian H: returns x, K, P H^T, S,
+        S^-1 and the mask of a singular S (the covariance: :meth:`_joseph`)."""
         PHT = _mmT(P_prior, H)
         S = _mm(H, PHT) + R
         S_inv, singular = _inv(S)
         K = _mm(PHT, S_inv)
         x = x_prior + _mv(K, z - hx)
+        return x, K, PHT, S, S_inv, singular
+
+    @staticmethod
+    def _joseph(P_prior, K, PHT, S):
+        """The Joseph form (I - K H) P (I - K H)^T + K R K^T evaluated expanded,
+        P - K (P H^T)^T - (P H^T) K^T + K S K^T (the same matrix for any K,
+        three products instead of five)."""
         KPH = _mmT(K, PHT)
-        P = P_prior - KPH - KPH.swapaxes(0, 1) + _mmT(_mm(K, S), K)
-        return x, P, S, S_inv, singular
+        return P_prior - KPH - KPH.swapaxes(0, 1) + _mmT(_mm(K, S), K)
+
+    @classmethod
+    def _pass(cls, x_prior, P_prior, z, H, hx, R):
+        """One filterpy update from the prior (:meth:`_gain`, :meth:`_joseph`);
+        returns x, P, S, S^-1 and the mask of a singular S."""
+        x, K, PHT, S, S_inv, singular = cls._gain(x_prior, P_prior, z, H, hx, R)
+        return x, cls._joseph(P_prior, K, PHT, S), S, S_inv, singular
 
     def step(self, u, z, measured):
-        """Predict with u (3, B); update the ``measured`` runs with z (3, B)."""
+        """Predict with u (3, B); update the ``measured`` runs with z (3, B).
+
+        Each pass of the iterated update starts from the same prior, so only a
+        run's last pass needs its covariance: the passes keep K, P H^T and S,
+        and the Joseph form is evaluated once, after the last."""
         self.x = self.x + self.dt * u
         self.P = self.P + self.Q
         B = self.x.shape[-1]
@@ -480,25 +495,37 @@ class BatchEKF:
         with np.errstate(all="ignore"):
             h, H = point_and_jacobian(x_prior, sd, td)
             nu = zz - h
-            x, P, S, S_inv, bad = self._pass(x_prior, P_prior, zz, H, h, R)
+            x, K, PHT, S, S_inv, bad = self._gain(x_prior, P_prior, zz, H, h, R)
+            S_first = S
             going = iters > 1
             for i in range(int(iters.max()) - 1):
                 going &= (i < iters - 1) & ~(_max_abs(x - x_prior) < IEKF_TOL)
                 going &= _finite(x)
                 if not going.any():
                     break
-                g = np.flatnonzero(going)
-                x_i = x[:, g]
-                xp = x_prior[:, g]
-                h_i, H_i = point_and_jacobian(x_i, sd[g], td[g])
+                if going.all():  # every run: no gathering and scattering
+                    x_i, xp, P_g, z_g, R_g, sd_g, td_g = x, x_prior, P_prior, zz, R, sd, td
+                else:
+                    g = np.flatnonzero(going)
+                    x_i, xp, P_g, z_g = x[:, g], x_prior[:, g], P_prior[..., g], zz[:, g]
+                    R_g, sd_g, td_g = R[..., g], sd[g], td[g]
+                h_i, H_i = point_and_jacobian(x_i, sd_g, td_g)
                 # the measurement linearised about x_i, evaluated at the prior
                 hx = h_i + _mv(H_i, xp - x_i)
-                x_new, P_new, _, _, bad_g = self._pass(xp, P_prior[..., g], zz[:, g], H_i, hx, R[..., g])
-                x[:, g] = x_new
-                P[..., g] = P_new
-                bad[g] |= bad_g
-                going[g] &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
-            ok = ~bad & _finite(x) & _finite(P) & _finite(S)
+                x_new, K_new, PHT_new, S_new, _, bad_g = self._gain(xp, P_g, z_g, H_i, hx, R_g)
+                if going.all():
+                    x, K, PHT, S = x_new, K_new, PHT_new, S_new
+                    bad |= bad_g
+                    going &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
+                else:
+                    if S is S_first:  # kept for the acceptance test
+                        S = S.copy()
+                    x[:, g] = x_new
+                    K[..., g], PHT[..., g], S[..., g] = K_new, PHT_new, S_new
+                    bad[g] |= bad_g
+                    going[g] &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
+            P = self._joseph(P_prior, K, PHT, S)
+            ok = ~bad & _finite(x) & _finite(P) & _finite(S_first)
             nis = _dot(nu, _mv(S_inv, nu))
         P = 0.5 * (P + P.swapaxes(0, 1))
         if every and ok.all():
