@@ -199,19 +199,30 @@ def point_and_jacobian(q, sd, td, xi=None):
     return p, J
 
 
-def _sample_d2(a1, b1, s1, th, th_safe, k, m, cx, cy, cz):
-    """Squared distance from (cx, cy, cz) to backbone sample k (B,) of
-    xi = k / m for each run: with h = th / (2 m), S_k = sin(k h) / th (k / (2 m)
-    when straight) and C_k = cos(k h), the sample is (2 a1 s1 S_k^2,
-    2 b1 s1 S_k^2, 2 s1 S_k C_k) (1 - cos(xi th) = 2 th^2 S_k^2, sin(xi th) =
-    2 th S_k C_k: no cancellation near straight)."""
+def _sample_terms(a1, b1, s1, th, th_safe, k, m):
+    """Backbone sample k (B,) of xi = k / m for each run, as (x, y, z): with
+    h = th / (2 m), S_k = sin(k h) / th (k / (2 m) when straight) and
+    C_k = cos(k h), the sample is (2 a1 s1 S_k^2, 2 b1 s1 S_k^2, 2 s1 S_k C_k)
+    (1 - cos(xi th) = 2 th^2 S_k^2, sin(xi th) = 2 th S_k C_k: no
+    cancellation near straight)."""
     angle = k * (th / (2 * m))
     S = np.where(th > 0.0, np.sin(angle) / th_safe, k / (2 * m))
     lateral = 2.0 * s1 * S * S
-    dx = a1 * lateral - cx
-    dy = b1 * lateral - cy
-    dz = 2.0 * s1 * S * np.cos(angle) - cz
+    return a1 * lateral, b1 * lateral, 2.0 * s1 * S * np.cos(angle)
+
+
+def _d2_to(sample, cx, cy, cz):
+    """Squared distance from (cx, cy, cz) to a sample of :func:`_sample_terms`."""
+    dx = sample[0] - cx
+    dy = sample[1] - cy
+    dz = sample[2] - cz
     return dx * dx + dy * dy + dz * dz
+
+
+def _sample_d2(a1, b1, s1, th, th_safe, k, m, cx, cy, cz):
+    """Squared distance from (cx, cy, cz) to backbone sample k (B,) of
+    xi = k / m for each run (:func:`_sample_terms`)."""
+    return _d2_to(_sample_terms(a1, b1, s1, th, th_safe, k, m), cx, cy, cz)
 
 
 def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
@@ -224,9 +235,13 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
     (bend angle th, arc length s1, bending direction (a1, b1) / th) the squared
     distance to a point c is const - 2 R rho cos(xi th - x*) with
     x* = atan2(c_z th, s1 - a1 c_x - b1 c_y) (on the straight arm, xi* = c_z / s1),
-    so the nearest sample is one of the two around x* / th or an end of the
-    arm (when x* is outside [0, th]): those four are compared (the first
-    smallest, as argmin over all samples), then the parabola's three."""
+    so the nearest sample is one of the two, kf and kf + 1, around x* / th or
+    an end of the arm (when x* is outside [0, th]): those four are compared
+    (the first smallest, as argmin over all samples), then the parabola's
+    three. Samples kf - 1 .. kf + 2 hold the parabola's three whenever the
+    best is kf or kf + 1 or an end next to them; other runs evaluate theirs.
+    The base (sample 0) is at the origin and the tip sample is shared by the
+    obstacles."""
     M, B = centres.shape[1], centres.shape[2]
     m = samples - 1
     h = 1.0 / m
@@ -234,28 +249,41 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
     th = np.sqrt(a1 * a1 + b1 * b1)
     bent = th > 0.0
     th_safe = np.where(bent, th, 1.0)
+    arc = (a1, b1, s1, th, th_safe)
+    tip = _sample_terms(*arc, float(m), m)
+    unsure = 0.0 * (s1 * th)  # NaN where the arc is not finite, as sample 0's own terms would be
     xi_out = np.empty((M, B))
     dist_out = np.empty((M, B))
     for j in range(M):
         cx, cy, cz = centres[0, j], centres[1, j], centres[2, j]
-        arc = (a1, b1, s1, th, th_safe)
-        c = (cx, cy, cz)
         with np.errstate(divide="ignore", invalid="ignore"):
             x_star = np.arctan2(cz * th, s1 - (a1 * cx + b1 * cy))
             xi_c = np.where(bent, x_star / th_safe, cz / s1)
         kf = np.floor(np.nan_to_num(np.clip(xi_c, 0.0, 1.0)) * m).astype(int)
         kf = np.minimum(kf, m - 1)
-        cand = (np.zeros(B, dtype=int), kf, kf + 1, np.full(B, m))
-        d2_best, which = _first_min(np.stack([_sample_d2(*arc, k, m, *c) for k in cand]))
-        k = np.choose(which, cand)
+        d2 = [_sample_d2(*arc, np.clip(kf + r, 0, m), m, cx, cy, cz) for r in (-1, 0, 1, 2)]  # kf - 1 .. kf + 2
+        d2_base = (cx * cx + cy * cy + cz * cz) + unsure
+        d2_best, which = _first_min((d2_base, d2[1], d2[2], _d2_to(tip, cx, cy, cz)))
+        k = np.choose(which, (0, kf, kf + 1, m))
         km = np.clip(k, 1, m - 1)
-        y0, y1, y2 = (_sample_d2(*arc, km + i, m, *c) for i in (-1, 0, 1))
+        low = km == kf  # the parabola's three are kf - 1, kf, kf + 1 (else kf, kf + 1, kf + 2)
+        y0 = np.where(low, d2[0], d2[1])
+        y1 = np.where(low, d2[1], d2[2])
+        y2 = np.where(low, d2[2], d2[3])
+        far = np.flatnonzero(~low & (km != kf + 1))
+        if far.size:
+            arc_far = tuple(v[far] for v in arc)
+            c_far = (cx[far], cy[far], cz[far])
+            for y, i in ((y0, -1), (y1, 0), (y2, 1)):
+                y[far] = _sample_d2(*arc_far, km[far] + i, m, *c_far)
         denom = y0 - 2.0 * y1 + y2
         with np.errstate(divide="ignore", invalid="ignore"):
             offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
         xi_star = np.clip(km * h + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
-        p_star = point(q, sd, td, xi_star)
-        ex, ey, ez = p_star[0] - cx, p_star[1] - cy, p_star[2] - cz
+        a, b, s = a1 * xi_star, b1 * xi_star, s1 * xi_star  # point(q, sd, td, xi_star)
+        f1, f2 = _fs_position(a * a + b * b)
+        sf1 = s * f1
+        ex, ey, ez = a * sf1 - cx, b * sf1 - cy, s * f2 - cz
         dist_star = np.sqrt(ex * ex + ey * ey + ez * ez)
         dist_k = np.sqrt(d2_best)
         better = dist_star <= dist_k
@@ -360,10 +388,11 @@ def _all_below(C, bound):
 
 
 def _first_min(values):
-    """Smallest of values (K, B) per run and its first index (np.argmin's), (B,) each."""
+    """Smallest of values (K, B) (an array or a sequence of K (B,) arrays) per
+    run and its first index (np.argmin's), (B,) each."""
     best = values[0]
     where = np.zeros(best.shape, dtype=int)
-    for k in range(1, values.shape[0]):
+    for k in range(1, len(values)):
         closer = values[k] < best
         best = np.where(closer, values[k], best)
         where = np.where(closer, k, where)

@@ -6,10 +6,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from continuum import metrics, scenarios
+from continuum import batch, geometry, metrics, scenarios
 from continuum.batch import IEKF_TOL, NIS_WINDOW, run_batch, shape_key
 from continuum.estimation import TendonEKF
-from continuum.params import ObstacleSpec
+from continuum.params import DEFAULT_D, ObstacleSpec
 from continuum.simulation import Simulation
 
 #: Keys that depend on the machine's speed, not on the run.
@@ -241,3 +241,32 @@ def test_the_batched_rank_is_the_simulations_at_a_singular_jacobian():
     bad = stacked.copy()
     bad[0, 0, 0] = np.nan
     assert _rank3(bad)[0] == 0
+
+
+def test_batched_closest_points_equal_the_geometry_module():
+    """Bent, nearly straight and straight arms; centres all around them, so the
+    best sample is inside the arm, at its base, at its tip or far from the two
+    samples around x* (the runs that evaluate their own parabola)."""
+    rng = np.random.default_rng(1)
+    B, d = 600, DEFAULT_D
+    q = 0.1 + rng.uniform(-0.03, 0.03, (3, B))
+    q[:, :40] = 0.1 + rng.uniform(-1e-7, 1e-7, (3, 40))
+    q[:, 40:45] = 0.1
+    centres = rng.uniform(-0.15, 0.15, (3, 2, B))
+    centres[2] += 0.05
+    sd, td = np.full(B, np.sqrt(3.0) * d), np.full(B, 3.0 * d)
+    calls = []
+    real = batch._sample_d2
+
+    def counted(*args):
+        calls.append(np.shape(args[0])[0])
+        return real(*args)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(batch, "_sample_d2", counted)
+        xi, dist = batch.closest_points(q, centres, sd, td)
+    assert any(0 < n < B for n in calls)  # some runs took the far path
+    for b in range(B):
+        want_xi, _, want_dist = geometry.closest_points(q[:, b], centres[:, :, b].T, d)
+        np.testing.assert_allclose(dist[:, b], want_dist, rtol=0.0, atol=TOL)
+        np.testing.assert_allclose(xi[:, b], want_xi, rtol=0.0, atol=TOL)
