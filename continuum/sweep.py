@@ -556,10 +556,12 @@ def summarize_group(rows: Sequence[dict]) -> dict:
 
 
 def summary_rows(rows: Sequence[dict], axes: Sequence[GridAxis], planners: Sequence[str]) -> List[dict]:
-    """Per grid point (in grid order) and planner, :func:`summarize_group` of its rows."""
+    """Per grid point (in grid order) and planner, :func:`summarize_group` of its
+    rows taken in run order (so the means do not depend on the order the chunks
+    finished in)."""
     keys = [a.key for a in axes]
     groups: Dict[tuple, List[dict]] = {}
-    for r in rows:
+    for r in sorted(rows, key=lambda r: r["run"]):
         groups.setdefault(tuple(r[k] for k in keys) + (r["planner"],), []).append(r)
     out = []
     for point in itertools.product(*[a.values for a in axes]):

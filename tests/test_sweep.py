@@ -6,6 +6,7 @@ import io
 import json
 import re
 
+import numpy as np
 import pytest
 
 from continuum import cli, crossings, metrics, scenarios, sweep
@@ -375,3 +376,18 @@ def test_auto_chunk_is_one_batch_per_worker_within_bounds():
     assert sweep._auto_chunk(3500, 1) == 3500
     assert sweep._auto_chunk(10, 4) == 32
     assert sweep._auto_chunk(100_000, 2) == sweep.MAX_CHUNK
+
+
+def test_summary_does_not_depend_on_the_order_rows_arrived_in():
+    axis = sweep.parse_grid("field.eta=1e-9,1e-8")
+    # NEES means whose float sum depends on the order they are added in
+    nees = [0.1, 0.2, 0.3, 1e16, -1e16, 0.7, 1.1, 2.3]
+    rows = [
+        {"run": i, "field.eta": axis.values[i % 2], "planner": "paper", "nees_mean": v, "nis_mean": v}
+        for i, v in enumerate(nees)
+    ]
+    rows = [{**r, "field.eta": sweep.format_value(r["field.eta"])} for r in rows]
+    in_order = sweep.summary_rows(rows, [axis], ["paper"])
+    shuffled = sweep.summary_rows(rows[::-1], [axis], ["paper"])
+    assert shuffled == in_order
+    assert in_order[0]["mean_nees"] == float(np.mean(nees[0::2]))
