@@ -590,16 +590,18 @@ class _Streams:
     PER_RUN = ("use_dropout", "use_process", "_normals", "_normal_ptr", "_uniforms", "_process")
 
     def __init__(self, seeds, dropout, process_sigma):
+        self.use_dropout = np.asarray(dropout) > 0.0
+        self.use_process = np.asarray(process_sigma) > 0.0
+        use_dropout, use_process = self.use_dropout.tolist(), self.use_process.tolist()
         self.sensor, self.dropout, self.process, self.init = [], [], [], []
-        for seed in seeds:
+        for i, seed in enumerate(seeds):
             init_ss, sensor_ss, dropout_ss, process_ss = np.random.SeedSequence(int(seed)).spawn(4)
             self.init.append(init_ss)
             self.sensor.append(np.random.default_rng(sensor_ss))
-            self.dropout.append(np.random.default_rng(dropout_ss))
-            self.process.append(np.random.default_rng(process_ss))
+            # a stream the run never draws from needs no generator
+            self.dropout.append(np.random.default_rng(dropout_ss) if use_dropout[i] else None)
+            self.process.append(np.random.default_rng(process_ss) if use_process[i] else None)
         B = len(seeds)
-        self.use_dropout = np.asarray(dropout) > 0.0
-        self.use_process = np.asarray(process_sigma) > 0.0
         self._normals = np.empty((RANDOM_BLOCK, 3, B))
         for i, g in enumerate(self.sensor):
             self._normals[:, :, i] = g.standard_normal((RANDOM_BLOCK, 3))
@@ -950,6 +952,22 @@ def _waypoint_positions(t, wt, wp, wn):
     return p.transpose(1, 0, 2)
 
 
+def _initial_estimate(seed_sequence, mean, cov, factors: dict):
+    """default_rng(seed_sequence).multivariate_normal(mean, cov) (Simulation's
+    random initial estimate), the SVD of each distinct cov computed once: the
+    first run with a cov draws through multivariate_normal itself (its checks
+    and warnings), the others as it draws, mean + z (u sqrt(s))^T with z the
+    generator's three standard normals. ``factors`` caches u sqrt(s) by cov."""
+    rng = np.random.default_rng(seed_sequence)
+    key = cov.tobytes()
+    factor = factors.get(key)
+    if factor is None:
+        u, s, _ = np.linalg.svd(cov)
+        factors[key] = u * np.sqrt(s)
+        return rng.multivariate_normal(mean, cov)
+    return mean + rng.standard_normal(3) @ factor.T
+
+
 def _norm(v):
     """|v| over the first axis."""
     return np.sqrt(np.sum(v * v, axis=0))
@@ -1053,9 +1071,10 @@ class _Batch:
         self.streams = _Streams([s.seed for s in scenarios], self.dropout, self.process_sigma)
         P0 = _covariances(scenarios, "P0")  # (B, 3, 3)
         x0 = np.empty((3, B))
+        factors: dict = {}
         for b, s in enumerate(scenarios):
             if isinstance(s.estimator.x0, str):
-                x0[:, b] = np.random.default_rng(self.streams.init[b]).multivariate_normal(self.q_true[:, b], P0[b])
+                x0[:, b] = _initial_estimate(self.streams.init[b], self.q_true[:, b], P0[b], factors)
             else:
                 x0[:, b] = s.estimator.x0
         cov = lambda name: _covariances(scenarios, name).transpose(1, 2, 0)  # noqa: E731

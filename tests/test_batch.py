@@ -270,3 +270,17 @@ def test_batched_closest_points_equal_the_geometry_module():
         want_xi, _, want_dist = geometry.closest_points(q[:, b], centres[:, :, b].T, d)
         np.testing.assert_allclose(dist[:, b], want_dist, rtol=0.0, atol=TOL)
         np.testing.assert_allclose(xi[:, b], want_xi, rtol=0.0, atol=TOL)
+
+
+def test_initial_estimates_are_the_generators_multivariate_normal():
+    factors = {}
+    rng = np.random.default_rng(3)
+    for t in range(60):
+        a = rng.normal(size=(3, 3))
+        cov = a @ a.T * 10.0 ** rng.uniform(-8, -3) if t % 2 else np.diag(rng.uniform(1e-8, 1e-4, 3))
+        cov = cov if t % 3 else np.diag([1e-6, 2e-6, 3e-6])  # one covariance shared by many runs
+        mean = rng.uniform(0.08, 0.12, 3)
+        seq = np.random.SeedSequence(t)
+        want = np.random.default_rng(seq).multivariate_normal(mean, cov)
+        assert np.array_equal(batch._initial_estimate(seq, mean, cov, factors), want)
+    assert len(factors) < 60
