@@ -151,8 +151,16 @@ def point(q, sd, td, xi=None):
     """p(q, xi) (eq. 1/5) for each run, (3, ...) (xi as for :func:`_abs`)."""
     a, b, s = _abs(q, sd, td, xi)
     f1, f2 = _fs_position(a * a + b * b)
-    sf1 = s * f1
-    return np.stack([a * sf1, b * sf1, s * f2])
+    return _position(a, b, s, s * f1, f2)
+
+
+def _position(a, b, s, sf1, f2):
+    """(a s f1, b s f1, s f2) stacked on a new first axis."""
+    p = np.empty((3,) + np.shape(sf1))
+    np.multiply(a, sf1, out=p[0])
+    np.multiply(b, sf1, out=p[1])
+    np.multiply(s, f2, out=p[2])
+    return p
 
 
 def _fs_position(t):
@@ -176,7 +184,7 @@ def point_and_jacobian(q, sd, td, xi=None):
     a, b, s = _abs(q, sd, td, xi)
     f1, f2, g1, g2 = _fs(a * a + b * b)
     sf1 = s * f1
-    p = np.stack([a * sf1, b * sf1, s * f2])
+    p = _position(a, b, s, sf1, f2)
     sg1 = 2.0 * s * g1
     sg2 = 2.0 * s * g2
     ab = a * b * sg1
@@ -558,9 +566,9 @@ class BatchEKF:
             nis = _dot(nu, _mv(S_inv, nu))
         P = 0.5 * (P + P.swapaxes(0, 1))
         if every and ok.all():
-            acc = np.arange(B)
             self.x, self.P = x, P
-            nis_acc = nis
+            self._count_all(nis)
+            return
         else:
             rows = np.flatnonzero(ok)
             acc = rows if idx is None else idx[rows]
@@ -575,6 +583,24 @@ class BatchEKF:
         self._nis_ring[slot, acc] = nis_acc
         self._nis_count[acc] += 1
         self.updates[acc] += 1
+
+    def _count_all(self, nis):
+        """Every run's update was accepted with NIS ``nis`` (B,): the NIS ring,
+        its sum and the counts (one ring row when the runs are at the same slot)."""
+        B = nis.shape[0]
+        self.nis = nis
+        self.updated = np.ones(B, dtype=bool)
+        count = self._nis_count
+        if B and count[0] == count[-1] and np.all(count == count[0]):
+            slot = int(count[0]) % NIS_WINDOW
+            self._nis_sum += nis - self._nis_ring[slot]
+            self._nis_ring[slot] = nis
+        else:
+            slot, cols = count % NIS_WINDOW, np.arange(B)
+            self._nis_sum += nis - self._nis_ring[slot, cols]
+            self._nis_ring[slot, cols] = nis
+        self._nis_count += 1
+        self.updates += 1
 
 
 # --------------------------------------------------------------------------
