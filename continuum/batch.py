@@ -131,9 +131,17 @@ def _fs(t):
         return _series(t)
     if not small.any():
         return _closed(t)
-    ser = _series(np.where(small, t, 0.0))
-    clo = _closed(np.where(small, 1.0, t))
-    return tuple(np.where(small, a, b) for a, b in zip(ser, clo, strict=True))
+    return _mixed(_series, _closed, t, small)
+
+
+def _mixed(series, closed, t, small):
+    """series(t) where ``small``, closed(t) elsewhere (each evaluated only where
+    it is used: the closed forms' trigonometry costs most)."""
+    out = series(np.where(small, t, 0.0))
+    big = ~small
+    for f, value in zip(out, closed(t[big]), strict=True):
+        f[big] = value
+    return out
 
 
 def _abs(q, sd, td, xi=None):
@@ -167,14 +175,23 @@ def _fs_position(t):
     """f1, f2 only (positions need no derivatives)."""
     small = t < SERIES_T
     if small.all():
-        f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
-        f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
-        return f1, f2
+        return _series_position(t)
     if not small.any():
-        r = np.sqrt(t)
-        return (1.0 - np.cos(r)) / t, np.sin(r) / r
-    f1, f2, _, _ = _fs(t)
+        return _closed_position(t)
+    return _mixed(_series_position, _closed_position, t, small)
+
+
+def _series_position(t):
+    """f1, f2 of :func:`_series`."""
+    f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
+    f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
     return f1, f2
+
+
+def _closed_position(t):
+    """f1, f2 of :func:`_closed`."""
+    r = np.sqrt(t)
+    return (1.0 - np.cos(r)) / t, np.sin(r) / r
 
 
 def point_and_jacobian(q, sd, td, xi=None):
