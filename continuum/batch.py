@@ -284,13 +284,15 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
         with np.errstate(divide="ignore", invalid="ignore"):
             x_star = np.arctan2(cz * th, s1 - (a1 * cx + b1 * cy))
             xi_c = np.where(bent, x_star / th_safe, cz / s1)
-        kf = np.floor(np.nan_to_num(np.clip(xi_c, 0.0, 1.0)) * m).astype(int)
+        xi_c = _clip(xi_c, 0.0, 1.0)
+        kf = np.floor(np.where(xi_c == xi_c, xi_c, 0.0) * m).astype(int)  # NaN -> 0
         kf = np.minimum(kf, m - 1)
-        d2 = [_sample_d2(*arc, np.clip(kf + r, 0, m), m, cx, cy, cz) for r in (-1, 0, 1, 2)]  # kf - 1 .. kf + 2
+        around = (np.maximum(kf - 1, 0), kf, kf + 1, np.minimum(kf + 2, m))  # kf - 1 .. kf + 2, within the arm
+        d2 = [_sample_d2(*arc, k_r, m, cx, cy, cz) for k_r in around]
         d2_base = (cx * cx + cy * cy + cz * cz) + unsure
         d2_best, which = _first_min((d2_base, d2[1], d2[2], _d2_to(tip, cx, cy, cz)))
         k = np.choose(which, (0, kf, kf + 1, m))
-        km = np.clip(k, 1, m - 1)
+        km = _clip(k, 1, m - 1)
         low = km == kf  # the parabola's three are kf - 1, kf, kf + 1 (else kf, kf + 1, kf + 2)
         y0 = np.where(low, d2[0], d2[1])
         y1 = np.where(low, d2[1], d2[2])
@@ -304,7 +306,7 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
         denom = y0 - 2.0 * y1 + y2
         with np.errstate(divide="ignore", invalid="ignore"):
             offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
-        xi_star = np.clip(km * h + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
+        xi_star = _clip(km * h + _clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
         a, b, s = a1 * xi_star, b1 * xi_star, s1 * xi_star  # point(q, sd, td, xi_star)
         f1, f2 = _fs_position(a * a + b * b)
         sf1 = s * f1
@@ -422,6 +424,12 @@ def _first_min(values):
         best = np.where(closer, values[k], best)
         where = np.where(closer, k, where)
     return best, where
+
+
+def _clip(x, lo, hi):
+    """np.clip(x, lo, hi) as np.clip defines it, min(max(x, lo), hi), without its
+    Python-level wrapper."""
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _max_abs(v):
@@ -1360,7 +1368,7 @@ class _Batch:
             u, saturated = u_planned, np.zeros(B, dtype=bool)
         else:
             v = self.speed_max
-            u = np.clip(u_planned, -v, v)
+            u = _clip(u_planned, -v, v)
             saturated = np.any(u != u_planned, axis=0)
         q_next = self.q_true + dt * u
         if self.any_process:
@@ -1369,7 +1377,7 @@ class _Batch:
                 q_next + self.process_sigma * self.streams.process_normals(col),
                 q_next,
             )
-        q_next = np.clip(q_next, self.q_min, self.q_max)
+        q_next = _clip(q_next, self.q_min, self.q_max)
 
         # metrics of this tick, on the truth at t
         if self.M:
