@@ -299,10 +299,9 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
         y2 = np.where(low, d2[2], d2[3])
         far = np.flatnonzero(~low & (km != kf + 1))
         if far.size:
-            arc_far = tuple(v[far] for v in arc)
-            c_far = (cx[far], cy[far], cz[far])
+            a_f, b_f, s_f, th_f, ths_f = (v[far] for v in arc)
             for y, i in ((y0, -1), (y1, 0), (y2, 1)):
-                y[far] = _sample_d2(*arc_far, km[far] + i, m, *c_far)
+                y[far] = _sample_d2(a_f, b_f, s_f, th_f, ths_f, km[far] + i, m, cx[far], cy[far], cz[far])
         denom = y0 - 2.0 * y1 + y2
         with np.errstate(divide="ignore", invalid="ignore"):
             offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
@@ -617,9 +616,9 @@ class BatchEKF:
         self.updated = np.ones(B, dtype=bool)
         count = self._nis_count
         if B and count[0] == count[-1] and np.all(count == count[0]):
-            slot = int(count[0]) % NIS_WINDOW
-            self._nis_sum += nis - self._nis_ring[slot]
-            self._nis_ring[slot] = nis
+            row = int(count[0]) % NIS_WINDOW
+            self._nis_sum += nis - self._nis_ring[row]
+            self._nis_ring[row] = nis
         else:
             slot, cols = count % NIS_WINDOW, np.arange(B)
             self._nis_sum += nis - self._nis_ring[slot, cols]
