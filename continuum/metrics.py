@@ -67,8 +67,11 @@ TARGET_REACHED_M = 2e-3
 
 def json_safe(value):
     """A float or None: numpy scalars to Python, NaN and inf to None."""
-    if value is None:
-        return None
+    kind = type(value)
+    if kind is float:  # the common cases first
+        return value if math.isfinite(value) else None
+    if kind is int or value is None:
+        return value
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     if isinstance(value, (int, np.integer)):
