@@ -134,9 +134,17 @@ def _fs(t):
         return _series(t)
     if not small.any():
         return _closed(t)
-    ser = _series(np.where(small, t, 0.0))
-    clo = _closed(np.where(small, 1.0, t))
-    return tuple(np.where(small, a, b) for a, b in zip(ser, clo, strict=True))
+    return _mixed(_series, _closed, t, small)
+
+
+def _mixed(series, closed, t, small):
+    """series(t) where ``small``, closed(t) elsewhere (each evaluated only where
+    it is used: the closed forms' trigonometry costs most)."""
+    out = series(np.where(small, t, 0.0))
+    big = ~small
+    for f, value in zip(out, closed(t[big]), strict=True):
+        f[big] = value
+    return out
 
 
 def _abs(q, sd, td, xi=None):
@@ -154,22 +162,39 @@ def point(q, sd, td, xi=None):
     """p(q, xi) (eq. 1/5) for each run, (3, ...) (xi as for :func:`_abs`)."""
     a, b, s = _abs(q, sd, td, xi)
     f1, f2 = _fs_position(a * a + b * b)
-    sf1 = s * f1
-    return np.stack([a * sf1, b * sf1, s * f2])
+    return _position(a, b, s, s * f1, f2)
+
+
+def _position(a, b, s, sf1, f2):
+    """(a s f1, b s f1, s f2) stacked on a new first axis."""
+    p = np.empty((3,) + np.shape(sf1))
+    np.multiply(a, sf1, out=p[0])
+    np.multiply(b, sf1, out=p[1])
+    np.multiply(s, f2, out=p[2])
+    return p
 
 
 def _fs_position(t):
     """f1, f2 only (positions need no derivatives)."""
     small = t < SERIES_T
     if small.all():
-        f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
-        f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
-        return f1, f2
+        return _series_position(t)
     if not small.any():
-        r = np.sqrt(t)
-        return (1.0 - np.cos(r)) / t, np.sin(r) / r
-    f1, f2, _, _ = _fs(t)
+        return _closed_position(t)
+    return _mixed(_series_position, _closed_position, t, small)
+
+
+def _series_position(t):
+    """f1, f2 of :func:`_series`."""
+    f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
+    f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
     return f1, f2
+
+
+def _closed_position(t):
+    """f1, f2 of :func:`_closed`."""
+    r = np.sqrt(t)
+    return (1.0 - np.cos(r)) / t, np.sin(r) / r
 
 
 def point_and_jacobian(q, sd, td, xi=None):
@@ -179,7 +204,7 @@ def point_and_jacobian(q, sd, td, xi=None):
     a, b, s = _abs(q, sd, td, xi)
     f1, f2, g1, g2 = _fs(a * a + b * b)
     sf1 = s * f1
-    p = np.stack([a * sf1, b * sf1, s * f2])
+    p = _position(a, b, s, sf1, f2)
     sg1 = 2.0 * s * g1
     sg2 = 2.0 * s * g2
     ab = a * b * sg1
@@ -202,19 +227,30 @@ def point_and_jacobian(q, sd, td, xi=None):
     return p, J
 
 
-def _sample_d2(a1, b1, s1, th, th_safe, k, m, cx, cy, cz):
-    """Squared distance from (cx, cy, cz) to backbone sample k (B,) of
-    xi = k / m for each run: with h = th / (2 m), S_k = sin(k h) / th (k / (2 m)
-    when straight) and C_k = cos(k h), the sample is (2 a1 s1 S_k^2,
-    2 b1 s1 S_k^2, 2 s1 S_k C_k) (1 - cos(xi th) = 2 th^2 S_k^2, sin(xi th) =
-    2 th S_k C_k: no cancellation near straight)."""
+def _sample_terms(a1, b1, s1, th, th_safe, k, m):
+    """Backbone sample k (B,) of xi = k / m for each run, as (x, y, z): with
+    h = th / (2 m), S_k = sin(k h) / th (k / (2 m) when straight) and
+    C_k = cos(k h), the sample is (2 a1 s1 S_k^2, 2 b1 s1 S_k^2, 2 s1 S_k C_k)
+    (1 - cos(xi th) = 2 th^2 S_k^2, sin(xi th) = 2 th S_k C_k: no
+    cancellation near straight)."""
     angle = k * (th / (2 * m))
     S = np.where(th > 0.0, np.sin(angle) / th_safe, k / (2 * m))
     lateral = 2.0 * s1 * S * S
-    dx = a1 * lateral - cx
-    dy = b1 * lateral - cy
-    dz = 2.0 * s1 * S * np.cos(angle) - cz
+    return a1 * lateral, b1 * lateral, 2.0 * s1 * S * np.cos(angle)
+
+
+def _d2_to(sample, cx, cy, cz):
+    """Squared distance from (cx, cy, cz) to a sample of :func:`_sample_terms`."""
+    dx = sample[0] - cx
+    dy = sample[1] - cy
+    dz = sample[2] - cz
     return dx * dx + dy * dy + dz * dz
+
+
+def _sample_d2(a1, b1, s1, th, th_safe, k, m, cx, cy, cz):
+    """Squared distance from (cx, cy, cz) to backbone sample k (B,) of
+    xi = k / m for each run (:func:`_sample_terms`)."""
+    return _d2_to(_sample_terms(a1, b1, s1, th, th_safe, k, m), cx, cy, cz)
 
 
 def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
@@ -227,9 +263,13 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
     (bend angle th, arc length s1, bending direction (a1, b1) / th) the squared
     distance to a point c is const - 2 R rho cos(xi th - x*) with
     x* = atan2(c_z th, s1 - a1 c_x - b1 c_y) (on the straight arm, xi* = c_z / s1),
-    so the nearest sample is one of the two around x* / th or an end of the
-    arm (when x* is outside [0, th]): those four are compared (the first
-    smallest, as argmin over all samples), then the parabola's three."""
+    so the nearest sample is one of the two, kf and kf + 1, around x* / th or
+    an end of the arm (when x* is outside [0, th]): those four are compared
+    (the first smallest, as argmin over all samples), then the parabola's
+    three. Samples kf - 1 .. kf + 2 hold the parabola's three whenever the
+    best is kf or kf + 1 or an end next to them; other runs evaluate theirs.
+    The base (sample 0) is at the origin and the tip sample is shared by the
+    obstacles."""
     M, B = centres.shape[1], centres.shape[2]
     m = samples - 1
     h = 1.0 / m
@@ -237,28 +277,42 @@ def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
     th = np.sqrt(a1 * a1 + b1 * b1)
     bent = th > 0.0
     th_safe = np.where(bent, th, 1.0)
+    arc = (a1, b1, s1, th, th_safe)
+    tip = _sample_terms(*arc, float(m), m)
+    unsure = 0.0 * (s1 * th)  # NaN where the arc is not finite, as sample 0's own terms would be
     xi_out = np.empty((M, B))
     dist_out = np.empty((M, B))
     for j in range(M):
         cx, cy, cz = centres[0, j], centres[1, j], centres[2, j]
-        arc = (a1, b1, s1, th, th_safe)
-        c = (cx, cy, cz)
         with np.errstate(divide="ignore", invalid="ignore"):
             x_star = np.arctan2(cz * th, s1 - (a1 * cx + b1 * cy))
             xi_c = np.where(bent, x_star / th_safe, cz / s1)
-        kf = np.floor(np.nan_to_num(np.clip(xi_c, 0.0, 1.0)) * m).astype(int)
+        xi_c = _clip(xi_c, 0.0, 1.0)
+        kf = np.floor(np.where(xi_c == xi_c, xi_c, 0.0) * m).astype(int)  # NaN -> 0
         kf = np.minimum(kf, m - 1)
-        cand = (np.zeros(B, dtype=int), kf, kf + 1, np.full(B, m))
-        d2_best, which = _first_min(np.stack([_sample_d2(*arc, k, m, *c) for k in cand]))
-        k = np.choose(which, cand)
-        km = np.clip(k, 1, m - 1)
-        y0, y1, y2 = (_sample_d2(*arc, km + i, m, *c) for i in (-1, 0, 1))
+        around = (np.maximum(kf - 1, 0), kf, kf + 1, np.minimum(kf + 2, m))  # kf - 1 .. kf + 2, within the arm
+        d2 = [_sample_d2(*arc, k_r, m, cx, cy, cz) for k_r in around]
+        d2_base = (cx * cx + cy * cy + cz * cz) + unsure
+        d2_best, which = _first_min((d2_base, d2[1], d2[2], _d2_to(tip, cx, cy, cz)))
+        k = np.choose(which, (0, kf, kf + 1, m))
+        km = _clip(k, 1, m - 1)
+        low = km == kf  # the parabola's three are kf - 1, kf, kf + 1 (else kf, kf + 1, kf + 2)
+        y0 = np.where(low, d2[0], d2[1])
+        y1 = np.where(low, d2[1], d2[2])
+        y2 = np.where(low, d2[2], d2[3])
+        far = np.flatnonzero(~low & (km != kf + 1))
+        if far.size:
+            a_f, b_f, s_f, th_f, ths_f = (v[far] for v in arc)
+            for y, i in ((y0, -1), (y1, 0), (y2, 1)):
+                y[far] = _sample_d2(a_f, b_f, s_f, th_f, ths_f, km[far] + i, m, cx[far], cy[far], cz[far])
         denom = y0 - 2.0 * y1 + y2
         with np.errstate(divide="ignore", invalid="ignore"):
             offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
-        xi_star = np.clip(km * h + np.clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
-        p_star = point(q, sd, td, xi_star)
-        ex, ey, ez = p_star[0] - cx, p_star[1] - cy, p_star[2] - cz
+        xi_star = _clip(km * h + _clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
+        a, b, s = a1 * xi_star, b1 * xi_star, s1 * xi_star  # point(q, sd, td, xi_star)
+        f1, f2 = _fs_position(a * a + b * b)
+        sf1 = s * f1
+        ex, ey, ez = a * sf1 - cx, b * sf1 - cy, s * f2 - cz
         dist_star = np.sqrt(ex * ex + ey * ey + ez * ez)
         dist_k = np.sqrt(d2_best)
         better = dist_star <= dist_k
@@ -363,14 +417,21 @@ def _all_below(C, bound):
 
 
 def _first_min(values):
-    """Smallest of values (K, B) per run and its first index (np.argmin's), (B,) each."""
+    """Smallest of values (K, B) (an array or a sequence of K (B,) arrays) per
+    run and its first index (np.argmin's), (B,) each."""
     best = values[0]
     where = np.zeros(best.shape, dtype=int)
-    for k in range(1, values.shape[0]):
+    for k in range(1, len(values)):
         closer = values[k] < best
         best = np.where(closer, values[k], best)
         where = np.where(closer, k, where)
     return best, where
+
+
+def _clip(x, lo, hi):
+    """np.clip(x, lo, hi) as np.clip defines it, min(max(x, lo), hi), without its
+    Python-level wrapper."""
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _max_abs(v):
@@ -448,23 +509,38 @@ class BatchEKF:
             return np.where(n > 0, self._nis_sum / np.maximum(n, 1), np.nan)
 
     @staticmethod
-    def _pass(x_prior, P_prior, z, H, hx, R):
-        """One filterpy update from the prior with the measurement predicted as
-        hx at the prior and Jacobian H; returns x, P, S, S^-1 and the mask of a
-        singular S. The Joseph form (I - K H) P (I - K H)^T + K R K^T is
-        evaluated expanded, P - K (P H^T)^T - (P H^T) K^T + K S K^T (the same
-        matrix for any K, three products instead of five)."""
+    def _gain(x_prior, P_prior, z, H, hx, R):
+        """One filterpy update's state from the prior with the measurement
+        predicted as hx at the prior and Jacobian H: returns x, K, P H^T, S,
+        S^-1 and the mask of a singular S (the covariance: :meth:`_joseph`)."""
         PHT = _mmT(P_prior, H)
         S = _mm(H, PHT) + R
         S_inv, singular = _inv(S)
         K = _mm(PHT, S_inv)
         x = x_prior + _mv(K, z - hx)
+        return x, K, PHT, S, S_inv, singular
+
+    @staticmethod
+    def _joseph(P_prior, K, PHT, S):
+        """The Joseph form (I - K H) P (I - K H)^T + K R K^T evaluated expanded,
+        P - K (P H^T)^T - (P H^T) K^T + K S K^T (the same matrix for any K,
+        three products instead of five)."""
         KPH = _mmT(K, PHT)
-        P = P_prior - KPH - KPH.swapaxes(0, 1) + _mmT(_mm(K, S), K)
-        return x, P, S, S_inv, singular
+        return P_prior - KPH - KPH.swapaxes(0, 1) + _mmT(_mm(K, S), K)
+
+    @classmethod
+    def _pass(cls, x_prior, P_prior, z, H, hx, R):
+        """One filterpy update from the prior (:meth:`_gain`, :meth:`_joseph`);
+        returns x, P, S, S^-1 and the mask of a singular S."""
+        x, K, PHT, S, S_inv, singular = cls._gain(x_prior, P_prior, z, H, hx, R)
+        return x, cls._joseph(P_prior, K, PHT, S), S, S_inv, singular
 
     def step(self, u, z, measured):
-        """Predict with u (3, B); update the ``measured`` runs with z (3, B)."""
+        """Predict with u (3, B); update the ``measured`` runs with z (3, B).
+
+        Each pass of the iterated update starts from the same prior, so only a
+        run's last pass needs its covariance: the passes keep K, P H^T and S,
+        and the Joseph form is evaluated once, after the last."""
         self.x = self.x + self.dt * u
         self.P = self.P + self.Q
         B = self.x.shape[-1]
@@ -483,31 +559,43 @@ class BatchEKF:
         with np.errstate(all="ignore"):
             h, H = point_and_jacobian(x_prior, sd, td)
             nu = zz - h
-            x, P, S, S_inv, bad = self._pass(x_prior, P_prior, zz, H, h, R)
+            x, K, PHT, S, S_inv, bad = self._gain(x_prior, P_prior, zz, H, h, R)
+            S_first = S
             going = iters > 1
             for i in range(int(iters.max()) - 1):
                 going &= (i < iters - 1) & ~(_max_abs(x - x_prior) < IEKF_TOL)
                 going &= _finite(x)
                 if not going.any():
                     break
-                g = np.flatnonzero(going)
-                x_i = x[:, g]
-                xp = x_prior[:, g]
-                h_i, H_i = point_and_jacobian(x_i, sd[g], td[g])
+                if going.all():  # every run: no gathering and scattering
+                    x_i, xp, P_g, z_g, R_g, sd_g, td_g = x, x_prior, P_prior, zz, R, sd, td
+                else:
+                    g = np.flatnonzero(going)
+                    x_i, xp, P_g, z_g = x[:, g], x_prior[:, g], P_prior[..., g], zz[:, g]
+                    R_g, sd_g, td_g = R[..., g], sd[g], td[g]
+                h_i, H_i = point_and_jacobian(x_i, sd_g, td_g)
                 # the measurement linearised about x_i, evaluated at the prior
                 hx = h_i + _mv(H_i, xp - x_i)
-                x_new, P_new, _, _, bad_g = self._pass(xp, P_prior[..., g], zz[:, g], H_i, hx, R[..., g])
-                x[:, g] = x_new
-                P[..., g] = P_new
-                bad[g] |= bad_g
-                going[g] &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
-            ok = ~bad & _finite(x) & _finite(P) & _finite(S)
+                x_new, K_new, PHT_new, S_new, _, bad_g = self._gain(xp, P_g, z_g, H_i, hx, R_g)
+                if going.all():
+                    x, K, PHT, S = x_new, K_new, PHT_new, S_new
+                    bad |= bad_g
+                    going &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
+                else:
+                    if S is S_first:  # kept for the acceptance test
+                        S = S.copy()
+                    x[:, g] = x_new
+                    K[..., g], PHT[..., g], S[..., g] = K_new, PHT_new, S_new
+                    bad[g] |= bad_g
+                    going[g] &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
+            P = self._joseph(P_prior, K, PHT, S)
+            ok = ~bad & _finite(x) & _finite(P) & _finite(S_first)
             nis = _dot(nu, _mv(S_inv, nu))
         P = 0.5 * (P + P.swapaxes(0, 1))
         if every and ok.all():
-            acc = np.arange(B)
             self.x, self.P = x, P
-            nis_acc = nis
+            self._count_all(nis)
+            return
         else:
             rows = np.flatnonzero(ok)
             acc = rows if idx is None else idx[rows]
@@ -523,6 +611,24 @@ class BatchEKF:
         self._nis_count[acc] += 1
         self.updates[acc] += 1
 
+    def _count_all(self, nis):
+        """Every run's update was accepted with NIS ``nis`` (B,): the NIS ring,
+        its sum and the counts (one ring row when the runs are at the same slot)."""
+        B = nis.shape[0]
+        self.nis = nis
+        self.updated = np.ones(B, dtype=bool)
+        count = self._nis_count
+        if B and count[0] == count[-1] and np.all(count == count[0]):
+            row = int(count[0]) % NIS_WINDOW
+            self._nis_sum += nis - self._nis_ring[row]
+            self._nis_ring[row] = nis
+        else:
+            slot, cols = count % NIS_WINDOW, np.arange(B)
+            self._nis_sum += nis - self._nis_ring[slot, cols]
+            self._nis_ring[slot, cols] = nis
+        self._nis_count += 1
+        self.updates += 1
+
 
 # --------------------------------------------------------------------------
 # the random streams of Simulation.reset, drawn in blocks
@@ -537,16 +643,18 @@ class _Streams:
     PER_RUN = ("use_dropout", "use_process", "_normals", "_normal_ptr", "_uniforms", "_process")
 
     def __init__(self, seeds, dropout, process_sigma):
+        self.use_dropout = np.asarray(dropout) > 0.0
+        self.use_process = np.asarray(process_sigma) > 0.0
+        use_dropout, use_process = self.use_dropout.tolist(), self.use_process.tolist()
         self.sensor, self.dropout, self.process, self.init = [], [], [], []
-        for seed in seeds:
+        for i, seed in enumerate(seeds):
             init_ss, sensor_ss, dropout_ss, process_ss = np.random.SeedSequence(int(seed)).spawn(4)
             self.init.append(init_ss)
             self.sensor.append(np.random.default_rng(sensor_ss))
-            self.dropout.append(np.random.default_rng(dropout_ss))
-            self.process.append(np.random.default_rng(process_ss))
+            # a stream the run never draws from needs no generator
+            self.dropout.append(np.random.default_rng(dropout_ss) if use_dropout[i] else None)
+            self.process.append(np.random.default_rng(process_ss) if use_process[i] else None)
         B = len(seeds)
-        self.use_dropout = np.asarray(dropout) > 0.0
-        self.use_process = np.asarray(process_sigma) > 0.0
         self._normals = np.empty((RANDOM_BLOCK, 3, B))
         for i, g in enumerate(self.sensor):
             self._normals[:, :, i] = g.standard_normal((RANDOM_BLOCK, 3))
@@ -897,6 +1005,22 @@ def _waypoint_positions(t, wt, wp, wn):
     return p.transpose(1, 0, 2)
 
 
+def _initial_estimate(seed_sequence, mean, cov, factors: dict):
+    """default_rng(seed_sequence).multivariate_normal(mean, cov) (Simulation's
+    random initial estimate), the SVD of each distinct cov computed once: the
+    first run with a cov draws through multivariate_normal itself (its checks
+    and warnings), the others as it draws, mean + z (u sqrt(s))^T with z the
+    generator's three standard normals. ``factors`` caches u sqrt(s) by cov."""
+    rng = np.random.default_rng(seed_sequence)
+    key = cov.tobytes()
+    factor = factors.get(key)
+    if factor is None:
+        u, s, _ = np.linalg.svd(cov)
+        factors[key] = u * np.sqrt(s)
+        return rng.multivariate_normal(mean, cov)
+    return mean + rng.standard_normal(3) @ factor.T
+
+
 def _norm(v):
     """|v| over the first axis."""
     return np.sqrt(np.sum(v * v, axis=0))
@@ -1000,9 +1124,10 @@ class _Batch:
         self.streams = _Streams([s.seed for s in scenarios], self.dropout, self.process_sigma)
         P0 = _covariances(scenarios, "P0")  # (B, 3, 3)
         x0 = np.empty((3, B))
+        factors: dict = {}
         for b, s in enumerate(scenarios):
             if isinstance(s.estimator.x0, str):
-                x0[:, b] = np.random.default_rng(self.streams.init[b]).multivariate_normal(self.q_true[:, b], P0[b])
+                x0[:, b] = _initial_estimate(self.streams.init[b], self.q_true[:, b], P0[b], factors)
             else:
                 x0[:, b] = s.estimator.x0
         cov = lambda name: _covariances(scenarios, name).transpose(1, 2, 0)  # noqa: E731
@@ -1277,7 +1402,7 @@ class _Batch:
             u, saturated = u_planned, np.zeros(B, dtype=bool)
         else:
             v = self.speed_max
-            u = np.clip(u_planned, -v, v)
+            u = _clip(u_planned, -v, v)
             saturated = np.any(u != u_planned, axis=0)
         q_next = self.q_true + dt * u
         if self.any_process:
@@ -1286,7 +1411,7 @@ class _Batch:
                 q_next + self.process_sigma * self.streams.process_normals(col),
                 q_next,
             )
-        q_next = np.clip(q_next, self.q_min, self.q_max)
+        q_next = _clip(q_next, self.q_min, self.q_max)
 
         # metrics of this tick, on the truth at t
         if self.M:
