@@ -202,10 +202,23 @@ def test_target_tendons_of_two_segments_reach_the_target_inside_the_limits():
     assert np.all(q >= 0.04) and np.all(q <= 0.06)
 
 
-def test_best_static_clearance_refuses_several_segments():
-    sc = crossings.random_crossings(0, 1)[0]
-    with pytest.raises(ValueError, match="covers one segment"):
-        crossings.best_static_clearance(dataclasses.replace(sc, robot=TWO))
+def test_best_static_clearance_of_several_segments_is_a_clearance_some_pose_keeps():
+    """The search finds at least what the arm at rest keeps (q0 is one pose of
+    the box) and no more than the path's clearance from the base, which no
+    pose moves."""
+    sc = dataclasses.replace(crossings.random_crossings(0, 1)[0], robot=TWO)
+    best = crossings.best_static_clearance(sc)
+    obs = sc.obstacles[0]
+    a = np.asarray(obs.position)
+    b = a + np.asarray(obs.velocity) * sc.duration
+    xi = np.linspace(0.0, 2.0, 65)
+    rest = kinematics.position(np.asarray(TWO.q0_all), xi, D)
+    t = np.clip((rest - a) @ (b - a) / float((b - a) @ (b - a)), 0.0, 1.0)
+    rest_clear = float(np.min(np.linalg.norm(rest - (a + t[:, None] * (b - a)), axis=-1))) - TWO.radius - obs.radius
+    base_t = np.clip(-a @ (b - a) / float((b - a) @ (b - a)), 0.0, 1.0)
+    base_clear = float(np.linalg.norm(a + base_t * (b - a))) - TWO.radius - obs.radius
+    assert rest_clear <= best + 1e-12
+    assert best <= base_clear + 1e-12
 
 
 @pytest.mark.slow
