@@ -824,6 +824,8 @@ def run_sweep(
     anything runs for a bad option or grid value; KeyboardInterrupt leaves
     every finished run in runs.csv."""
     err = sys.stderr if err is None else err
+    if out_dir is None or not str(out_dir).strip() or "\0" in str(out_dir):
+        raise SweepError(f"--out: must be a directory path; got {str(out_dir)!r}")
     if backend not in BACKENDS:
         raise SweepError(f"--backend: must be one of {', '.join(BACKENDS)}; got {backend!r}")
     if scheduler and backend != "dask":

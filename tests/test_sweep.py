@@ -148,6 +148,14 @@ def test_out_is_required(scenario_file):
     assert status == 2 and "--out" in err
 
 
+@pytest.mark.parametrize("out", ["", "  "])
+def test_an_empty_out_is_refused_not_taken_as_the_current_directory(scenario_file, tmp_path, monkeypatch, out):
+    monkeypatch.chdir(tmp_path)
+    status, _, err = run_cli(scenario_file, "--out", out)
+    assert status == 2 and "--out: must be a directory path" in err, err
+    assert list(tmp_path.iterdir()) == [scenario_file]
+
+
 # ---- results ---------------------------------------------------------------
 
 
