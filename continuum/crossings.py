@@ -59,13 +59,14 @@ __all__ = [
     "crossing_scenario",
     "random_crossings",
     "best_static_clearance",
+    "clears_by",
     "KnownStateOutcome",
     "run_known_state",
 ]
 
 #: The fixed target of the crossings (the built-in obstacle scenarios' target), m.
 CROSSING_TARGET = (0.01, 0.01, 0.097)
-#: Most crossings one call draws (about 60 ms each with ``feasible_only``).
+#: Most crossings one call draws (one segment, ``feasible_only``: about 7 ms each on an idle core).
 MAX_CROSSINGS = 10_000
 #: With ``feasible_only``, random_crossings gives up after this many draws per
 #: crossing asked for (the default arm keeps about 9 in 10).
@@ -243,6 +244,24 @@ def best_static_clearance(scenario: Scenario, steps: int = 17) -> float:
     return max(float(clear[best]), refined)
 
 
+def clears_by(scenario: Scenario, margin: float, steps: int = 17) -> bool:
+    """Whether ``best_static_clearance(scenario, steps) >= margin``, cheaper:
+    for one segment the coarse grid of (steps + 1) / 2 lengths per tendon
+    (every other value of the full grid, the same numbers) is tried first,
+    and its best is a lower bound of the full grid's, so a coarse pass that
+    clears decides; only the others take the full grid."""
+    robot = scenario.robot
+    if robot.n_segments == 1 and steps % 2 == 1:
+        obs = scenario.obstacles[0]
+        a = np.asarray(obs.position, dtype=float)
+        b = a + np.asarray(obs.velocity, dtype=float) * scenario.duration
+        g = np.linspace(robot.q_min, robot.q_max, steps)[::2]
+        Q = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+        if float(np.max(_path_clearance(Q, np.linspace(0.0, 1.0, 33), robot.d, a, b, robot, obs))) >= margin:
+            return True
+    return best_static_clearance(scenario, steps) >= margin
+
+
 def random_crossings(
     seed: int,
     n: int = 32,
@@ -287,7 +306,7 @@ def random_crossings(
         )
         run_seed = int(rng.integers(0, 2**31 - 1))
         sc = crossing_scenario(c, seed=run_seed, name=f"crossing-{seed}-{len(out)}", robot=robot, planner=planner)
-        if feasible_only and best_static_clearance(sc) < margin:
+        if feasible_only and not clears_by(sc, margin):
             continue
         out.append(sc)
     return out

@@ -3,6 +3,7 @@ and the limits of random_crossings."""
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from continuum import crossings
@@ -64,3 +65,14 @@ def test_an_arm_with_no_room_is_refused_after_a_bounded_number_of_draws():
 def test_a_bad_number_of_crossings_is_named(n):
     with pytest.raises(ValueError, match=r"the number of crossings must be a whole number in \[0, 10000\]"):
         crossings.random_crossings(0, n=n)
+
+
+def test_clears_by_is_the_full_grid_verdict_at_its_own_edge():
+    """The coarse first pass never changes a verdict: at margin = the full
+    grid's best it says yes, one ulp above it says no, for crossings that
+    clear by much, barely, and not at all."""
+    for sc in crossings.random_crossings(4, n=12, feasible_only=False):
+        best = crossings.best_static_clearance(sc)
+        assert crossings.clears_by(sc, best)
+        assert not crossings.clears_by(sc, float(np.nextafter(best, np.inf)))
+        assert crossings.clears_by(sc, 0.0015) == (best >= 0.0015)
