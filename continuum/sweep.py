@@ -44,6 +44,7 @@ import io
 import itertools
 import json
 import math
+import os
 import signal
 import statistics
 import sys
@@ -102,6 +103,8 @@ _INT_KEYS = {
 _STR_KEYS = {"scenario", "planner"}
 #: Largest chunk of runs one batch advances.
 MAX_CHUNK = 4096
+#: Local workers (processes on this machine) per CPU at most.
+WORKERS_PER_CPU = 4
 #: Most values one ``--grid`` axis may have.
 MAX_AXIS_VALUES = 10_000
 #: Most grid points of one sweep (each is validated as a scenario file, ~10 ms).
@@ -837,6 +840,13 @@ def run_sweep(
             raise SweepError("--backend dask needs Dask: pip install '.[cluster]'") from None
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise SweepError(f"--workers: must be a whole number >= 1; got {workers!r}")
+    cpus = os.cpu_count() or 1
+    if not scheduler and workers > WORKERS_PER_CPU * cpus:
+        # each local worker is a process holding its chunk's arrays (~100 MB)
+        raise SweepError(
+            f"--workers: at most {WORKERS_PER_CPU * cpus} processes on this machine's {cpus} CPUs; got {workers} "
+            "(a Dask cluster of more machines: --backend dask --scheduler ADDRESS)"
+        )
     if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
         raise SweepError(f"--chunk: must be a whole number >= 1; got {chunk_size!r}")
     if n_crossings is not None and (not isinstance(n_crossings, int) or n_crossings < 1):

@@ -143,6 +143,13 @@ def test_bad_options_exit_2(scenario_file, tmp_path, argv, message):
     assert status == 2 and len(err.splitlines()) == 1 and message in err, err
 
 
+def test_more_local_workers_than_the_machine_can_hold_are_refused(scenario_file, tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep.os, "cpu_count", lambda: 2)
+    status, _, err = run_cli(scenario_file, "--workers", "9", "--out", tmp_path / "out")
+    assert status == 2 and "--workers: at most 8 processes on this machine's 2 CPUs; got 9" in err, err
+    assert not (tmp_path / "out").exists()
+
+
 def test_out_is_required(scenario_file):
     status, _, err = run_cli(scenario_file)
     assert status == 2 and "--out" in err
