@@ -47,7 +47,7 @@ from typing import List, Sequence
 
 import numpy as np
 
-from . import batch_safe
+from . import batch_safe, validation
 from .estimation import MIN_UPDATES as _MIN_UPDATES
 from .estimation import NIS_GATE as _NIS_GATE
 from .estimation import as_covariance
@@ -1449,12 +1449,28 @@ def run_batch(scenarios: Sequence[Scenario], progress=None) -> List[dict]:
     :func:`shape_key`); returns one metrics dict per run, in order, with the
     keys and values of continuum.metrics.summarize (``wall_s`` is the run's
     share of the batch's stepping time, in proportion to its ticks).
-    ``progress(ticks_done)`` is called after each tick if given. Raises
-    ValueError for scenarios that cannot share a batch.
+    ``progress(ticks_done)`` is called after each tick if given. Every
+    scenario is checked first as :class:`~continuum.simulation.Simulation`
+    checks it (:func:`continuum.validation.check_scenario`; ValueError
+    naming the run and the value); ValueError too for scenarios that cannot
+    share a batch.
 
     The arrays hold one segment: runs of an arm of several segments go
     through :class:`~continuum.simulation.Simulation`, one after the other
     (:func:`run_one_by_one`), with the same results."""
+    checked = []
+    for i, sc in enumerate(scenarios):
+        try:
+            checked.append(validation.check_scenario(sc))
+        except validation.ParameterError as exc:
+            raise ValueError(f"run_batch: scenario {i}: {exc}") from None
+    return run_checked_batch(checked, progress)
+
+
+def run_checked_batch(scenarios: Sequence[Scenario], progress=None) -> List[dict]:
+    """:func:`run_batch` for scenarios already checked by
+    :func:`continuum.validation.check_scenario` (the sweep's, validated as
+    scenario files are before anything runs): nothing is checked again."""
     if scenarios and scenarios[0].robot.n_segments > 1:
         return run_one_by_one(scenarios, progress)
     batch = _Batch(scenarios)

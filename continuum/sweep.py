@@ -56,9 +56,9 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from . import scenarios as scenario_files
-from .batch import run_batch, shape_key, steps_of
+from .batch import run_checked_batch, shape_key, steps_of
 from .params import PLANNERS, Scenario
-from .validation import MAX_SEED
+from .validation import MAX_SEED, check_scenario
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -328,7 +328,11 @@ def plan_runs(
             if crossings:
                 for ci, cr in enumerate(crossings):
                     for seed in seeds if seeds else (None,):
-                        sc = _crossing_run(point_sc, cr, seed, planner)
+                        try:  # the crossing's duration with the grid's dt, its obstacle and target
+                            sc = check_scenario(_crossing_run(point_sc, cr, seed, planner))
+                        except ValueError as exc:
+                            where = f"crossing {ci} at grid point {tuple(point)}"
+                            raise SweepError(f"--crossings: {where}: {exc}") from None
                         runs.append(Run(len(runs), tuple(point), planner, int(sc.seed), ci, sc))
             else:
                 for seed in seeds if seeds else (base.seed,):
@@ -381,7 +385,7 @@ def run_chunk(chunk: Sequence[Tuple[int, Scenario]]):
     wall time s, robot-steps). A top-level function, so worker processes and
     Dask can call it."""
     start = time.perf_counter()
-    results = run_batch([sc for _, sc in chunk])
+    results = run_checked_batch([sc for _, sc in chunk])  # every run validated by plan_runs
     wall = time.perf_counter() - start
     return (
         [(rid, res) for (rid, _), res in zip(chunk, results, strict=True)],

@@ -480,3 +480,33 @@ def test_summary_does_not_depend_on_the_order_rows_arrived_in():
     shuffled = sweep.summary_rows(rows[::-1], [axis], ["paper"])
     assert shuffled == in_order
     assert in_order[0]["mean_nees"] == float(np.mean(nees[0::2]))
+
+
+def test_every_crossing_run_is_validated_as_a_whole(tmp_path, monkeypatch):
+    """A crossing joined to a grid point is checked like a scenario file (here
+    a crossing whose obstacle is faster than any scenario may say)."""
+    real = crossings.random_crossings
+
+    def too_fast(*args, **kwargs):
+        drawn = real(*args, **kwargs)
+        obs = dataclasses.replace(drawn[0].obstacles[0], velocity=(9.0, 0.0, 0.0))
+        return [dataclasses.replace(drawn[0], obstacles=(obs,))] + drawn[1:]
+
+    monkeypatch.setattr(crossings, "random_crossings", too_fast)
+    out_dir = tmp_path / "out"
+    status, _, err = run_cli("obstacle-tip", "--crossings", "2", "--planner", "none", "--out", out_dir)
+    assert status == 2 and len(err.splitlines()) == 1, err
+    assert re.search(r"--crossings: crossing 0 at grid point \(\): obstacles\[0\]\.velocity", err), err
+    assert not out_dir.exists()
+
+
+def test_run_batch_checks_every_scenario_as_the_simulation_does():
+    from continuum import batch
+    from continuum.params import Scenario
+
+    good = Scenario(duration=0.1)
+    bad = dataclasses.replace(good, sensor=dataclasses.replace(good.sensor, sigma=-1.0))
+    with pytest.raises(ValueError, match=r"run_batch: scenario 1: sensor\.sigma: must be in \[0, 0\.1\] m; got -1\.0"):
+        batch.run_batch([good, bad])
+    with pytest.raises(ValueError, match=r"run_batch: scenario 0: scenario: must be a Scenario; got 'x'"):
+        batch.run_batch(["x"])
