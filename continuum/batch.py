@@ -47,6 +47,7 @@ from typing import List, Sequence
 
 import numpy as np
 
+from . import batch_kernels as _k
 from . import batch_safe
 from .estimation import MIN_UPDATES as _MIN_UPDATES
 from .estimation import NIS_GATE as _NIS_GATE
@@ -78,9 +79,6 @@ IEKF_TOL = 1e-5
 RANDOM_BLOCK = 128
 #: Backbone samples of the truth clearance (geometry.DEFAULT_SAMPLES).
 CLEARANCE_SAMPLES = 33
-#: Below this theta^2 the f's of the position and the Jacobian use their
-#: Taylor series (as continuum.kinematics does).
-SERIES_T = 0.05
 #: Finished runs are dropped from the arrays once they are this share of the rows.
 COMPACT_SHARE = 0.125
 
@@ -106,219 +104,53 @@ def steps_of(scenario: Scenario) -> int:
 
 # --------------------------------------------------------------------------
 # kinematics with the run axis last: q (3, B); sd = sqrt(3) d, td = 3 d (B,)
+# (the per-run loops of continuum.batch_kernels)
 
 
-def _series(t):
-    """Taylor series in t = theta^2 of f1, f2, f1', f2' (continuum.kinematics)."""
-    f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
-    f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
-    g1 = -1.0 / 24.0 + t * (2.0 / 720.0 + t * (-3.0 / 40320.0 + t * (4.0 / 3628800.0 - t * 5.0 / 479001600.0)))
-    g2 = -1.0 / 6.0 + t * (2.0 / 120.0 + t * (-3.0 / 5040.0 + t * (4.0 / 362880.0 - t * 5.0 / 39916800.0)))
-    return f1, f2, g1, g2
-
-
-def _closed(t):
-    """f1 = (1 - cos th)/t, f2 = sin th / th, f1' = (th sin th - 2 (1 - cos th)) / (2 t^2),
-    f2' = (th cos th - sin th) / (2 t th), th = sqrt(t) > 0."""
-    r = np.sqrt(t)
-    c, sn = np.cos(r), np.sin(r)
-    one_c = 1.0 - c
-    f2 = sn / r
-    return one_c / t, f2, (r * sn - 2.0 * one_c) / (2.0 * t * t), (c - f2) / (2.0 * t)
-
-
-def _fs(t):
-    """f1, f2, f1', f2' of theta^2 = t: the series below SERIES_T, else the closed forms."""
-    small = t < SERIES_T
-    if small.all():
-        return _series(t)
-    if not small.any():
-        return _closed(t)
-    return _mixed(_series, _closed, t, small)
-
-
-def _mixed(series, closed, t, small):
-    """series(t) where ``small``, closed(t) elsewhere (each evaluated only where
-    it is used: the closed forms' trigonometry costs most)."""
-    out = series(np.where(small, t, 0.0))
-    big = ~small
-    for f, value in zip(out, closed(t[big]), strict=True):
-        f[big] = value
-    return out
-
-
-def _abs(q, sd, td, xi=None):
-    """The smooth coordinates (a, b, s) at xi (None: the tip; a float, (B,) or (N, B))."""
-    l1, l2, l3 = q[0], q[1], q[2]
-    a = (l2 - l3) / sd
-    b = (l2 + l3 - 2.0 * l1) / td
-    s = (l1 + l2 + l3) / 3.0
+def _xi_grid(xi, B: int):
+    """xi (None: the tip; a float, (B,), (N, B) or anything that broadcasts
+    against (B,)) as a contiguous (N, B) grid and the trailing shape of the
+    result ((B,) or (N, B))."""
     if xi is None:
-        return a, b, s
-    return a * xi, b * xi, s * xi
+        return np.ones((1, B)), (B,)
+    x = np.asarray(xi, dtype=float)
+    shape = np.broadcast_shapes(x.shape, (B,))
+    return np.ascontiguousarray(np.broadcast_to(x, shape).reshape(-1, B)), shape
 
 
 def point(q, sd, td, xi=None):
-    """p(q, xi) (eq. 1/5) for each run, (3, ...) (xi as for :func:`_abs`)."""
-    a, b, s = _abs(q, sd, td, xi)
-    f1, f2 = _fs_position(a * a + b * b)
-    return _position(a, b, s, s * f1, f2)
-
-
-def _position(a, b, s, sf1, f2):
-    """(a s f1, b s f1, s f2) stacked on a new first axis."""
-    p = np.empty((3,) + np.shape(sf1))
-    np.multiply(a, sf1, out=p[0])
-    np.multiply(b, sf1, out=p[1])
-    np.multiply(s, f2, out=p[2])
-    return p
-
-
-def _fs_position(t):
-    """f1, f2 only (positions need no derivatives)."""
-    small = t < SERIES_T
-    if small.all():
-        return _series_position(t)
-    if not small.any():
-        return _closed_position(t)
-    return _mixed(_series_position, _closed_position, t, small)
-
-
-def _series_position(t):
-    """f1, f2 of :func:`_series`."""
-    f1 = 0.5 + t * (-1.0 / 24.0 + t * (1.0 / 720.0 + t * (-1.0 / 40320.0 + t / 3628800.0)))
-    f2 = 1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t / 362880.0)))
-    return f1, f2
-
-
-def _closed_position(t):
-    """f1, f2 of :func:`_closed`."""
-    r = np.sqrt(t)
-    return (1.0 - np.cos(r)) / t, np.sin(r) / r
+    """p(q, xi) (eq. 1/5) for each run, (3,) + the shape of xi against (B,)
+    (xi None: the tip, (3, B))."""
+    q = np.ascontiguousarray(q, dtype=float)
+    grid, shape = _xi_grid(xi, q.shape[-1])
+    p = _k.points(q, np.ascontiguousarray(sd, dtype=float), np.ascontiguousarray(td, dtype=float), grid)
+    return p.reshape((3,) + shape)
 
 
 def point_and_jacobian(q, sd, td, xi=None):
-    """p(q, xi) (3, B) and eq. (6) J = dp/dq (3, 3, B) for each run; xi None
-    (the tip) or (B,). J = D(a, b, s) xi M with D = dp/d(a, b, s) and M the
+    """p(q, xi) (3, ...) and eq. (6) J = dp/dq (3, 3, ...) for each run (xi as
+    for :func:`point`): J = D(a, b, s) xi M with D = dp/d(a, b, s) and M the
     constant d(a, b, s)/dq of continuum.kinematics.jacobian."""
-    a, b, s = _abs(q, sd, td, xi)
-    f1, f2, g1, g2 = _fs(a * a + b * b)
-    sf1 = s * f1
-    p = _position(a, b, s, sf1, f2)
-    sg1 = 2.0 * s * g1
-    sg2 = 2.0 * s * g2
-    ab = a * b * sg1
-    rows = (
-        (sf1 + a * a * sg1, ab, a * f1),
-        (ab, sf1 + b * b * sg1, b * f1),
-        (a * sg2, b * sg2, f2),
+    q = np.ascontiguousarray(q, dtype=float)
+    grid, shape = _xi_grid(xi, q.shape[-1])
+    p, J = _k.points_and_jacobians(
+        q, np.ascontiguousarray(sd, dtype=float), np.ascontiguousarray(td, dtype=float), grid
     )
-    if xi is None:
-        ka, kb, ks = 1.0 / sd, 1.0 / td, 1.0 / 3.0
-    else:
-        ka, kb, ks = xi / sd, xi / td, xi / 3.0
-    J = np.empty((3,) + p.shape)
-    for r, (da, db, ds) in enumerate(rows):
-        ua, ub, us = da * ka, db * kb, ds * ks
-        w = ub + us
-        np.subtract(us, 2.0 * ub, out=J[r, 0])
-        np.add(w, ua, out=J[r, 1])
-        np.subtract(w, ua, out=J[r, 2])
-    return p, J
-
-
-def _sample_terms(a1, b1, s1, th, th_safe, k, m):
-    """Backbone sample k (B,) of xi = k / m for each run, as (x, y, z): with
-    h = th / (2 m), S_k = sin(k h) / th (k / (2 m) when straight) and
-    C_k = cos(k h), the sample is (2 a1 s1 S_k^2, 2 b1 s1 S_k^2, 2 s1 S_k C_k)
-    (1 - cos(xi th) = 2 th^2 S_k^2, sin(xi th) = 2 th S_k C_k: no
-    cancellation near straight)."""
-    angle = k * (th / (2 * m))
-    S = np.where(th > 0.0, np.sin(angle) / th_safe, k / (2 * m))
-    lateral = 2.0 * s1 * S * S
-    return a1 * lateral, b1 * lateral, 2.0 * s1 * S * np.cos(angle)
-
-
-def _d2_to(sample, cx, cy, cz):
-    """Squared distance from (cx, cy, cz) to a sample of :func:`_sample_terms`."""
-    dx = sample[0] - cx
-    dy = sample[1] - cy
-    dz = sample[2] - cz
-    return dx * dx + dy * dy + dz * dz
-
-
-def _sample_d2(a1, b1, s1, th, th_safe, k, m, cx, cy, cz):
-    """Squared distance from (cx, cy, cz) to backbone sample k (B,) of
-    xi = k / m for each run (:func:`_sample_terms`)."""
-    return _d2_to(_sample_terms(a1, b1, s1, th, th_safe, k, m), cx, cy, cz)
+    return p.reshape((3,) + shape), J.reshape((3, 3) + shape)
 
 
 def closest_points(q, centres, sd, td, samples: int = CLEARANCE_SAMPLES):
     """continuum.geometry.closest_points for each run: centres (3, M, B) ->
     (xi* (M, B), distance (M, B)): the best of ``samples`` backbone samples
     xi_k = k / (samples - 1), refined by a parabola through its neighbours and
-    kept where no worse.
-
-    The best sample is found without evaluating all of them: along the arc
-    (bend angle th, arc length s1, bending direction (a1, b1) / th) the squared
-    distance to a point c is const - 2 R rho cos(xi th - x*) with
-    x* = atan2(c_z th, s1 - a1 c_x - b1 c_y) (on the straight arm, xi* = c_z / s1),
-    so the nearest sample is one of the two, kf and kf + 1, around x* / th or
-    an end of the arm (when x* is outside [0, th]): those four are compared
-    (the first smallest, as argmin over all samples), then the parabola's
-    three. Samples kf - 1 .. kf + 2 hold the parabola's three whenever the
-    best is kf or kf + 1 or an end next to them; other runs evaluate theirs.
-    The base (sample 0) is at the origin and the tip sample is shared by the
-    obstacles."""
-    M, B = centres.shape[1], centres.shape[2]
-    m = samples - 1
-    h = 1.0 / m
-    a1, b1, s1 = _abs(q, sd, td)
-    th = np.sqrt(a1 * a1 + b1 * b1)
-    bent = th > 0.0
-    th_safe = np.where(bent, th, 1.0)
-    arc = (a1, b1, s1, th, th_safe)
-    tip = _sample_terms(*arc, float(m), m)
-    unsure = 0.0 * (s1 * th)  # NaN where the arc is not finite, as sample 0's own terms would be
-    xi_out = np.empty((M, B))
-    dist_out = np.empty((M, B))
-    for j in range(M):
-        cx, cy, cz = centres[0, j], centres[1, j], centres[2, j]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_star = np.arctan2(cz * th, s1 - (a1 * cx + b1 * cy))
-            xi_c = np.where(bent, x_star / th_safe, cz / s1)
-        xi_c = _clip(xi_c, 0.0, 1.0)
-        kf = np.floor(np.where(xi_c == xi_c, xi_c, 0.0) * m).astype(int)  # NaN -> 0
-        kf = np.minimum(kf, m - 1)
-        around = (np.maximum(kf - 1, 0), kf, kf + 1, np.minimum(kf + 2, m))  # kf - 1 .. kf + 2, within the arm
-        d2 = [_sample_d2(*arc, k_r, m, cx, cy, cz) for k_r in around]
-        d2_base = (cx * cx + cy * cy + cz * cz) + unsure
-        d2_best, which = _first_min((d2_base, d2[1], d2[2], _d2_to(tip, cx, cy, cz)))
-        k = np.choose(which, (0, kf, kf + 1, m))
-        km = _clip(k, 1, m - 1)
-        low = km == kf  # the parabola's three are kf - 1, kf, kf + 1 (else kf, kf + 1, kf + 2)
-        y0 = np.where(low, d2[0], d2[1])
-        y1 = np.where(low, d2[1], d2[2])
-        y2 = np.where(low, d2[2], d2[3])
-        far = np.flatnonzero(~low & (km != kf + 1))
-        if far.size:
-            a_f, b_f, s_f, th_f, ths_f = (v[far] for v in arc)
-            for y, i in ((y0, -1), (y1, 0), (y2, 1)):
-                y[far] = _sample_d2(a_f, b_f, s_f, th_f, ths_f, km[far] + i, m, cx[far], cy[far], cz[far])
-        denom = y0 - 2.0 * y1 + y2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            offset = np.where(denom > 0.0, 0.5 * (y0 - y2) / denom, 0.0)
-        xi_star = _clip(km * h + _clip(offset, -1.0, 1.0) * h, 0.0, 1.0)
-        a, b, s = a1 * xi_star, b1 * xi_star, s1 * xi_star  # point(q, sd, td, xi_star)
-        f1, f2 = _fs_position(a * a + b * b)
-        sf1 = s * f1
-        ex, ey, ez = a * sf1 - cx, b * sf1 - cy, s * f2 - cz
-        dist_star = np.sqrt(ex * ex + ey * ey + ez * ez)
-        dist_k = np.sqrt(d2_best)
-        better = dist_star <= dist_k
-        xi_out[j] = np.where(better, xi_star, k * h)
-        dist_out[j] = np.where(better, dist_star, dist_k)
-    return xi_out, dist_out
+    kept where no worse (continuum.batch_kernels.closest_points)."""
+    return _k.closest_points(
+        np.ascontiguousarray(q, dtype=float),
+        np.ascontiguousarray(centres, dtype=float),
+        np.ascontiguousarray(sd, dtype=float),
+        np.ascontiguousarray(td, dtype=float),
+        int(samples),
+    )
 
 
 # --------------------------------------------------------------------------
@@ -508,126 +340,30 @@ class BatchEKF:
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(n > 0, self._nis_sum / np.maximum(n, 1), np.nan)
 
-    @staticmethod
-    def _gain(x_prior, P_prior, z, H, hx, R):
-        """One filterpy update's state from the prior with the measurement
-        predicted as hx at the prior and Jacobian H: returns x, K, P H^T, S,
-        S^-1 and the mask of a singular S (the covariance: :meth:`_joseph`)."""
-        PHT = _mmT(P_prior, H)
-        S = _mm(H, PHT) + R
-        S_inv, singular = _inv(S)
-        K = _mm(PHT, S_inv)
-        x = x_prior + _mv(K, z - hx)
-        return x, K, PHT, S, S_inv, singular
-
-    @staticmethod
-    def _joseph(P_prior, K, PHT, S):
-        """The Joseph form (I - K H) P (I - K H)^T + K R K^T evaluated expanded,
-        P - K (P H^T)^T - (P H^T) K^T + K S K^T (the same matrix for any K,
-        three products instead of five)."""
-        KPH = _mmT(K, PHT)
-        return P_prior - KPH - KPH.swapaxes(0, 1) + _mmT(_mm(K, S), K)
-
-    @classmethod
-    def _pass(cls, x_prior, P_prior, z, H, hx, R):
-        """One filterpy update from the prior (:meth:`_gain`, :meth:`_joseph`);
-        returns x, P, S, S^-1 and the mask of a singular S."""
-        x, K, PHT, S, S_inv, singular = cls._gain(x_prior, P_prior, z, H, hx, R)
-        return x, cls._joseph(P_prior, K, PHT, S), S, S_inv, singular
-
     def step(self, u, z, measured):
-        """Predict with u (3, B); update the ``measured`` runs with z (3, B).
-
-        Each pass of the iterated update starts from the same prior, so only a
-        run's last pass needs its covariance: the passes keep K, P H^T and S,
-        and the Joseph form is evaluated once, after the last."""
-        self.x = self.x + self.dt * u
-        self.P = self.P + self.Q
-        B = self.x.shape[-1]
-        self.updated = np.zeros(B, dtype=bool)
-        self.nis = np.full(B, np.nan)
-        every = bool(measured.all())
-        if every:
-            idx = None
-            x_prior, P_prior, zz, sd, td, R, iters = self.x, self.P, z, self.sd, self.td, self.R, self.iterations
-        else:
-            idx = np.flatnonzero(measured)
-            if idx.size == 0:
-                return
-            x_prior, P_prior, zz = self.x[:, idx], self.P[..., idx], z[:, idx]
-            sd, td, R, iters = self.sd[idx], self.td[idx], self.R[..., idx], self.iterations[idx]
-        with np.errstate(all="ignore"):
-            h, H = point_and_jacobian(x_prior, sd, td)
-            nu = zz - h
-            x, K, PHT, S, S_inv, bad = self._gain(x_prior, P_prior, zz, H, h, R)
-            S_first = S
-            going = iters > 1
-            for i in range(int(iters.max()) - 1):
-                going &= (i < iters - 1) & ~(_max_abs(x - x_prior) < IEKF_TOL)
-                going &= _finite(x)
-                if not going.any():
-                    break
-                if going.all():  # every run: no gathering and scattering
-                    x_i, xp, P_g, z_g, R_g, sd_g, td_g = x, x_prior, P_prior, zz, R, sd, td
-                else:
-                    g = np.flatnonzero(going)
-                    x_i, xp, P_g, z_g = x[:, g], x_prior[:, g], P_prior[..., g], zz[:, g]
-                    R_g, sd_g, td_g = R[..., g], sd[g], td[g]
-                h_i, H_i = point_and_jacobian(x_i, sd_g, td_g)
-                # the measurement linearised about x_i, evaluated at the prior
-                hx = h_i + _mv(H_i, xp - x_i)
-                x_new, K_new, PHT_new, S_new, _, bad_g = self._gain(xp, P_g, z_g, H_i, hx, R_g)
-                if going.all():
-                    x, K, PHT, S = x_new, K_new, PHT_new, S_new
-                    bad |= bad_g
-                    going &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
-                else:
-                    if S is S_first:  # kept for the acceptance test
-                        S = S.copy()
-                    x[:, g] = x_new
-                    K[..., g], PHT[..., g], S[..., g] = K_new, PHT_new, S_new
-                    bad[g] |= bad_g
-                    going[g] &= ~(_max_abs(x_new - x_i) < IEKF_TOL)
-            P = self._joseph(P_prior, K, PHT, S)
-            ok = ~bad & _finite(x) & _finite(P) & _finite(S_first)
-            nis = _dot(nu, _mv(S_inv, nu))
-        P = 0.5 * (P + P.swapaxes(0, 1))
-        if every and ok.all():
-            self.x, self.P = x, P
-            self._count_all(nis)
-            return
-        else:
-            rows = np.flatnonzero(ok)
-            acc = rows if idx is None else idx[rows]
-            self.x[:, acc] = x[:, rows]
-            self.P[..., acc] = P[..., rows]
-            self.rejected_updates[np.flatnonzero(~ok) if idx is None else idx[~ok]] += 1
-            nis_acc = nis[rows]
-        self.nis[acc] = nis_acc
-        self.updated[acc] = True
-        slot = self._nis_count[acc] % NIS_WINDOW
-        self._nis_sum[acc] += nis_acc - self._nis_ring[slot, acc]
-        self._nis_ring[slot, acc] = nis_acc
-        self._nis_count[acc] += 1
-        self.updates[acc] += 1
-
-    def _count_all(self, nis):
-        """Every run's update was accepted with NIS ``nis`` (B,): the NIS ring,
-        its sum and the counts (one ring row when the runs are at the same slot)."""
-        B = nis.shape[0]
-        self.nis = nis
-        self.updated = np.ones(B, dtype=bool)
-        count = self._nis_count
-        if B and count[0] == count[-1] and np.all(count == count[0]):
-            row = int(count[0]) % NIS_WINDOW
-            self._nis_sum += nis - self._nis_ring[row]
-            self._nis_ring[row] = nis
-        else:
-            slot, cols = count % NIS_WINDOW, np.arange(B)
-            self._nis_sum += nis - self._nis_ring[slot, cols]
-            self._nis_ring[slot, cols] = nis
-        self._nis_count += 1
-        self.updates += 1
+        """Predict with u (3, B); update the ``measured`` runs with z (3, B)
+        (continuum.batch_kernels.ekf_step)."""
+        _k.ekf_step(
+            self.x,
+            self.P,
+            self.Q,
+            self.R,
+            np.ascontiguousarray(u, dtype=float),
+            np.ascontiguousarray(z, dtype=float),
+            np.ascontiguousarray(measured, dtype=bool),
+            self.dt,
+            self.sd,
+            self.td,
+            self.iterations,
+            IEKF_TOL,
+            self.nis,
+            self.updated,
+            self._nis_ring,
+            self._nis_sum,
+            self._nis_count,
+            self.updates,
+            self.rejected_updates,
+        )
 
 
 # --------------------------------------------------------------------------

@@ -255,17 +255,7 @@ def test_batched_closest_points_equal_the_geometry_module():
     centres = rng.uniform(-0.15, 0.15, (3, 2, B))
     centres[2] += 0.05
     sd, td = np.full(B, np.sqrt(3.0) * d), np.full(B, 3.0 * d)
-    calls = []
-    real = batch._sample_d2
-
-    def counted(*args):
-        calls.append(np.shape(args[0])[0])
-        return real(*args)
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(batch, "_sample_d2", counted)
-        xi, dist = batch.closest_points(q, centres, sd, td)
-    assert any(0 < n < B for n in calls)  # some runs took the far path
+    xi, dist = batch.closest_points(q, centres, sd, td)
     for b in range(B):
         want_xi, _, want_dist = geometry.closest_points(q[:, b], centres[:, :, b].T, d)
         np.testing.assert_allclose(dist[:, b], want_dist, rtol=0.0, atol=TOL)
