@@ -330,9 +330,10 @@ class BatchEKF:
         self.rejected_updates = np.zeros(B, dtype=int)
 
     def keep(self, rows):
-        """Keep only the runs ``rows`` (an index array), in that order."""
+        """Keep only the runs ``rows`` (an index array), in that order (C-ordered
+        arrays: the kernel's in-place update needs them so)."""
         for name in self.PER_RUN:
-            setattr(self, name, getattr(self, name)[..., rows])
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[..., rows]))
 
     def windowed_nis(self):
         """Mean NIS over the last NIS_WINDOW accepted updates, NaN before any, (B,)."""
@@ -904,7 +905,7 @@ class _Batch:
     def keep(self, rows):
         """Keep only the runs ``rows`` (an index array into the current rows), in that order."""
         for name in self.PER_RUN:
-            setattr(self, name, getattr(self, name)[..., rows])
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[..., rows]))
         if self.obs_prev is not None:
             self.obs_prev = self.obs_prev[..., rows]
         self.scenarios = [self.scenarios[i] for i in rows.tolist()]
@@ -1193,6 +1194,7 @@ def run_batch(scenarios: Sequence[Scenario], progress=None) -> List[dict]:
     (:func:`run_one_by_one`), with the same results."""
     if scenarios and scenarios[0].robot.n_segments > 1:
         return run_one_by_one(scenarios, progress)
+    _k.warm_up()
     batch = _Batch(scenarios)
     results: List[dict] = [None] * batch.B  # type: ignore[list-item]
     all_steps = batch.steps.copy()

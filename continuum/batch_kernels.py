@@ -393,3 +393,45 @@ def ekf_step(
         ring[slot, b] = value
         nis_count[b] += 1
         updates[b] += 1
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) every kernel for the engine's
+    array types, once per process; a process forked after this call inherits
+    the compiled kernels."""
+    global _warm
+    if _warm:
+        return
+    B = 1
+    q = np.full((3, B), 0.1)
+    sd = np.full(B, math.sqrt(3.0) * 0.01)
+    td = np.full(B, 0.03)
+    points(q, sd, td, np.ones((1, B)))
+    points_and_jacobians(q, sd, td, np.ones((1, B)))
+    closest_points(q, np.zeros((3, 1, B)), sd, td, 33)
+    eye = np.ascontiguousarray(np.broadcast_to(np.eye(3)[:, :, None], (3, 3, B)))
+    ekf_step(
+        q.copy(),
+        eye.copy(),
+        eye * 0.0,
+        eye.copy(),
+        np.zeros((3, B)),
+        np.zeros((3, B)),
+        np.ones(B, dtype=bool),
+        0.01,
+        sd,
+        td,
+        np.ones(B, dtype=np.int64),
+        1e-5,
+        np.zeros(B),
+        np.zeros(B, dtype=bool),
+        np.zeros((1, B)),
+        np.zeros(B),
+        np.zeros(B, dtype=np.int64),
+        np.zeros(B, dtype=np.int64),
+        np.zeros(B, dtype=np.int64),
+    )
+    _warm = True

@@ -55,6 +55,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from . import scenarios as scenario_files
+from . import batch_kernels
 from .batch import run_batch, shape_key, steps_of
 from .params import PLANNERS, Scenario
 from .validation import MAX_SEED
@@ -401,6 +402,7 @@ def _local_results(chunks, workers: int):
         return
     import multiprocessing
 
+    batch_kernels.warm_up()  # compiled once here, inherited by the forked workers
     pool = multiprocessing.get_context("fork").Pool(min(workers, len(chunks)), initializer=_ignore_sigint)
     try:
         yield None
