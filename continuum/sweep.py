@@ -54,8 +54,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import scenarios as scenario_files
 from . import batch_kernels
+from . import scenarios as scenario_files
 from .batch import run_batch, shape_key, steps_of
 from .params import PLANNERS, Scenario
 from .validation import MAX_SEED

@@ -106,7 +106,7 @@ def test_ekf_step_equals_tendon_ekf_with_dropout(iterations):
     P0, Q, R = np.eye(3) * 1e-6, np.eye(3) * 1e-10, np.eye(3) * 1e-8
     refs = [TendonEKF(x0[:, b], P0, Q, R, dt, D, nis_window=window, iterations=iterations) for b in range(B)]
     got = Batch(x0, P0, Q, R, [iterations] * B, window)
-    for k in range(12):
+    for _ in range(12):
         u = rng.normal(0.0, 1e-3, (3, B))
         z = np.vstack([kinematics.position(q0[:, b], 1.0, D) for b in range(B)]).T + rng.normal(0, 1e-4, (3, B))
         measured = rng.uniform(size=B) > 0.3
