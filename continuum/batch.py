@@ -34,9 +34,11 @@ Each run follows :class:`continuum.simulation.Simulation` tick by tick:
 - the metrics are accumulated online (no per-tick history):
   :class:`BatchMetrics`.
 
-The kinematics here (eq. 1, 5, 6 in the smooth coordinates (a, b, s) of
-:mod:`continuum.kinematics`) are this module's own batched copies, so the
-engine does not depend on that module's private helpers.
+The kinematics (eq. 1, 5, 6 in the smooth coordinates (a, b, s) of
+:mod:`continuum.kinematics`), the truth clearance and the EKF update are
+compiled per-run loops (:mod:`continuum.batch_kernels`, numba), so the engine
+does not depend on that module's private helpers and a tick costs few calls
+whatever the batch size.
 """
 
 from __future__ import annotations
@@ -115,7 +117,8 @@ def _xi_grid(xi, B: int):
         return np.ones((1, B)), (B,)
     x = np.asarray(xi, dtype=float)
     shape = np.broadcast_shapes(x.shape, (B,))
-    return np.ascontiguousarray(np.broadcast_to(x, shape).reshape(-1, B)), shape
+    # a writable copy: one compiled kernel for every xi (a read-only view would make another)
+    return np.array(np.broadcast_to(x, shape).reshape(-1, B), order="C"), shape
 
 
 def point(q, sd, td, xi=None):
