@@ -147,7 +147,9 @@ def test_ekf_step_rejects_a_singular_or_non_finite_update():
     assert math.isnan(got.nis[0]) and math.isnan(got.nis[1]) and got.nis[2] >= 0.0
 
 
-def test_warm_up_is_idempotent():
+def test_warm_up_compiles_every_kernel():
     kern.warm_up()
-    kern.warm_up()
+    kern.warm_up()  # a second call does nothing
     assert kern._warm
+    for kernel in (kern.points, kern.points_and_jacobians, kern.closest_points, kern.ekf_step):
+        assert kernel.signatures, kernel
