@@ -367,7 +367,7 @@ def _cmd_run(args, out, err) -> int:
     ticks: List = []
     online = None
     if out_dir is None:  # no time series asked for: the summary in constant memory
-        from .batch import OnlineSummary
+        from .online import OnlineSummary
 
         online = OnlineSummary(scenario, steps)
 

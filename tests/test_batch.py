@@ -274,3 +274,20 @@ def test_initial_estimates_are_the_generators_multivariate_normal():
         want = np.random.default_rng(seq).multivariate_normal(mean, cov)
         assert np.array_equal(batch._initial_estimate(seq, mean, cov, factors), want)
     assert len(factors) < 60
+
+
+def test_a_plain_run_does_not_load_the_compiled_kernels():
+    """continuum-sim run (and its online summary) stays on numpy: numba (about
+    60 MB and 0.1 s to import) is loaded only by the batched engine."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, continuum.cli, continuum.online, continuum.simulation\n"
+        "from continuum import cli\n"
+        "cli.main(['run', 'zero-input', '--duration', '0.1', '--json'])\n"
+        "assert 'numba' not in sys.modules, 'numba was imported'\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert '"steps": 4' in done.stdout
