@@ -30,8 +30,14 @@ def test_a_screenshot_without_gizmos_differs_from_one_with_them(page, app):
     app.screenshot(page.client, timeout=90)  # a first render (a software renderer warms up)
     app.set_param(clean_screenshots=False)
     try:
+        # a baseline of two shots with gizmos that agree: the browser may still be
+        # settling the camera or the last scene update when the first ones are taken
         with_gizmos = pixels(app.screenshot(page.client, timeout=90))
-        with_again = pixels(app.screenshot(page.client, timeout=90))
+        for _ in range(4):
+            with_again = pixels(app.screenshot(page.client, timeout=90))
+            if changed(with_gizmos, with_again) < 200:
+                break
+            with_gizmos = with_again
         app.set_param(clean_screenshots=True)
         clean = pixels(app.screenshot(page.client, timeout=90))
     finally:
