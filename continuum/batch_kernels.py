@@ -18,13 +18,18 @@ import math
 import numba
 import numpy as np
 
-#: Below this theta^2 the f's use their Taylor series (continuum.kinematics).
-SERIES_T = 0.05
+from . import kinematics
+
+#: Below this theta^2 the f's use their Taylor series (continuum.kinematics' threshold).
+SERIES_T = kinematics._SERIES_T
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _fs(t):
-    """f1 = (1 - cos th)/t, f2 = sin th / th, f1' = (th sin th - 2 (1 - cos th)) / (2 t^2),
+    """kinematics._scalar_fs as the batched engine has always evaluated it
+    (f2' closed form as (cos th - f2) / 2t: the sweep's results, pinned in
+    the README, keep its rounding; the series are the same).
+    f1 = (1 - cos th)/t, f2 = sin th / th, f1' = (th sin th - 2 (1 - cos th)) / (2 t^2),
     f2' = (th cos th - sin th) / (2 t th) of t = theta^2 (continuum.kinematics),
     their Taylor series below SERIES_T (NaN: the closed forms)."""
     if t < SERIES_T:
